@@ -1,0 +1,113 @@
+"""The backend interface: build the scene, reset, apply joint torques and step, observe.
+
+A backend sees only core's engine-neutral description (`Scene`) and exchanges
+engine-neutral arrays in the canonical joint order `core.robot.JOINT_NAMES`.
+The controller never sees engine indices.
+"""
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import ClassVar, NamedTuple
+
+import numpy as np
+
+from ..core import turf
+from ..core.robot import N_JOINTS, Scene
+from ..core.servo import ServoParams, servo_torque
+
+
+@dataclass(frozen=True)
+class ResetState:
+    base_pos: np.ndarray  # (3,) trunk origin, world
+    base_quat: np.ndarray  # (4,) w, x, y, z
+    joint_q: np.ndarray  # (N_JOINTS,)
+    ball_pos: np.ndarray  # (3,)
+    ball_vel: np.ndarray | None = None
+    joint_qd: np.ndarray | None = None
+    base_linvel: np.ndarray | None = None
+
+
+class Observation(NamedTuple):
+    t: float
+    joint_q: np.ndarray  # (N_JOINTS,)
+    joint_qd: np.ndarray
+    base_pos: np.ndarray  # (3,) trunk origin
+    base_quat: np.ndarray  # (4,) w, x, y, z
+    base_linvel: np.ndarray  # (3,) world
+    gyro: np.ndarray  # (3,) trunk angular velocity, trunk frame
+    ball_pos: np.ndarray
+    ball_vel: np.ndarray  # (3,) world
+    ball_angvel: np.ndarray  # (3,) world
+    foot_contact: np.ndarray  # (2,) bool, left/right foot touches the floor
+
+
+class Backend(ABC):
+    """One physics engine. Subclasses set `name`, `extra` (the pip extra that
+    installs the engine) and implement the abstract methods."""
+
+    name: ClassVar[str]
+    extra: ClassVar[str]
+
+    def __init__(self) -> None:
+        self.scene: Scene | None = None
+
+    @classmethod
+    @abstractmethod
+    def engine_version(cls) -> str:
+        """Version of the engine; raises ImportError when it is not installed."""
+
+    @abstractmethod
+    def build(self, scene: Scene) -> None:
+        """Make the engine's model of `scene` (robot, ball, turf, timestep)."""
+
+    @abstractmethod
+    def reset(self, state: ResetState) -> None:
+        """Put the robot and ball in `state`, at rest unless velocities are given; t = 0."""
+
+    @abstractmethod
+    def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """(q, qd) of the joints, canonical order."""
+
+    @abstractmethod
+    def ball_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(position, linear velocity, angular velocity), world frame."""
+
+    @abstractmethod
+    def step(self, torques: np.ndarray, ball_force: np.ndarray, ball_torque: np.ndarray) -> None:
+        """Apply joint torques (canonical order) and a world-frame force/torque on
+        the ball centre for one physics step, then advance one step."""
+
+    @abstractmethod
+    def observe(self) -> Observation:
+        """Full engine-neutral observation."""
+
+    def close(self) -> None:  # pragma: no cover - engines without resources
+        pass
+
+    # -- shared behaviour, the same on every engine --------------------------
+    @property
+    def timestep(self) -> float:
+        return self.scene.timestep
+
+    def turf_wrench(self) -> tuple[np.ndarray, np.ndarray]:
+        pos, vel, angvel = self.ball_state()
+        b = self.scene.ball
+        if pos[2] > b.radius + turf.CONTACT_SLACK or (abs(vel[0]) + abs(vel[1]) + abs(angvel[0]) + abs(angvel[1])) < 1e-9:
+            return _ZERO3, _ZERO3
+        return turf.rolling_resistance(np, pos, vel, angvel, b.radius, b.mass, b.inertia,
+                                       self.scene.turf.rolling_deceleration)
+
+    def run_servo(self, q_ref: np.ndarray, servo: ServoParams, n_steps: int) -> None:
+        """Hold joint targets `q_ref` for `n_steps` physics steps, computing the
+        servo torques (core.servo) and the turf wrench at every step."""
+        kp, kd, stall, no_load = servo.as_tuple()
+        for _ in range(n_steps):
+            q, qd = self.joint_state()
+            tau = servo_torque(np, q_ref, q, qd, kp, kd, stall, no_load)
+            f, m = self.turf_wrench()
+            self.step(tau, f, m)
+
+
+_ZERO3 = np.zeros(3)
+assert N_JOINTS == 20

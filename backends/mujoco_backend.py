@@ -1,0 +1,109 @@
+"""MuJoCo backend: the scene from core.mjcf, torques through qfrc_applied."""
+from __future__ import annotations
+
+import numpy as np
+
+from ..core.mjcf import scene_mjcf
+from ..core.robot import JOINT_NAMES, Scene
+from ..core.servo import ServoParams, servo_torque
+from .base import Backend, Observation, ResetState
+
+
+def _quat_to_mat(q: np.ndarray) -> np.ndarray:
+    w, x, y, z = q
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
+class MujocoBackend(Backend):
+    name = "mujoco"
+    extra = "mujoco"
+
+    @classmethod
+    def engine_version(cls) -> str:
+        import mujoco
+        return mujoco.__version__
+
+    def build(self, scene: Scene, **mjcf_options) -> None:
+        import mujoco
+        self._mj = mujoco
+        self.scene = scene
+        self.xml = scene_mjcf(scene, **mjcf_options)
+        self.model = mujoco.MjModel.from_xml_string(self.xml)
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        jid = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in JOINT_NAMES]
+        qadr = np.array([m.jnt_qposadr[j] for j in jid])
+        dadr = np.array([m.jnt_dofadr[j] for j in jid])
+        # The description lists joints in tree order, so they are contiguous here.
+        self._q = slice(qadr[0], qadr[0] + len(qadr)) if np.all(np.diff(qadr) == 1) else qadr
+        self._d = slice(dadr[0], dadr[0] + len(dadr)) if np.all(np.diff(dadr) == 1) else dadr
+        root = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "root")
+        ball = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "ball_root")
+        self._root_q, self._root_d = m.jnt_qposadr[root], m.jnt_dofadr[root]
+        self._ball_q, self._ball_d = m.jnt_qposadr[ball], m.jnt_dofadr[ball]
+        self._ball_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "ball")
+        self._floor = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "floor")
+        self._feet = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{p}_foot_geom") for p in "lr"]
+
+    def reset(self, state: ResetState) -> None:
+        mj, m, d = self._mj, self.model, self.data
+        mj.mj_resetData(m, d)
+        d.qpos[self._root_q:self._root_q + 3] = state.base_pos
+        d.qpos[self._root_q + 3:self._root_q + 7] = state.base_quat
+        d.qpos[self._q] = state.joint_q
+        d.qpos[self._ball_q:self._ball_q + 3] = state.ball_pos
+        d.qpos[self._ball_q + 3:self._ball_q + 7] = (1.0, 0.0, 0.0, 0.0)
+        if state.ball_vel is not None:
+            d.qvel[self._ball_d:self._ball_d + 3] = state.ball_vel
+        if state.joint_qd is not None:
+            d.qvel[self._d] = state.joint_qd
+        if state.base_linvel is not None:
+            d.qvel[self._root_d:self._root_d + 3] = state.base_linvel
+        mj.mj_forward(m, d)
+
+    def joint_state(self):
+        return self.data.qpos[self._q].copy(), self.data.qvel[self._d].copy()
+
+    def ball_state(self):
+        d = self.data
+        quat = d.qpos[self._ball_q + 3:self._ball_q + 7]
+        w_local = d.qvel[self._ball_d + 3:self._ball_d + 6]
+        return (d.qpos[self._ball_q:self._ball_q + 3].copy(), d.qvel[self._ball_d:self._ball_d + 3].copy(),
+                _quat_to_mat(quat) @ w_local)
+
+    def step(self, torques, ball_force, ball_torque) -> None:
+        d = self.data
+        d.qfrc_applied[self._d] = torques
+        d.xfrc_applied[self._ball_body, :3] = ball_force
+        d.xfrc_applied[self._ball_body, 3:] = ball_torque
+        self._mj.mj_step(self.model, d)
+
+    def run_servo(self, q_ref: np.ndarray, servo: ServoParams, n_steps: int) -> None:
+        # Same computation as Backend.run_servo, on views of MuJoCo's arrays.
+        kp, kd, stall, no_load = servo.as_tuple()
+        m, d, mj_step = self.model, self.data, self._mj.mj_step
+        qs, ds = self._q, self._d
+        for _ in range(n_steps):
+            d.qfrc_applied[ds] = servo_torque(np, q_ref, d.qpos[qs], d.qvel[ds], kp, kd, stall, no_load)
+            f, t = self.turf_wrench()
+            d.xfrc_applied[self._ball_body, :3] = f
+            d.xfrc_applied[self._ball_body, 3:] = t
+            mj_step(m, d)
+
+    def observe(self) -> Observation:
+        d = self.data
+        rq, rd = self._root_q, self._root_d
+        contact = np.zeros(2, bool)
+        for i in range(d.ncon):
+            c = d.contact[i]
+            for k, g in enumerate(self._feet):
+                if (c.geom1 == g and c.geom2 == self._floor) or (c.geom2 == g and c.geom1 == self._floor):
+                    contact[k] = True
+        bp, bv, bw = self.ball_state()
+        q, qd = self.joint_state()
+        return Observation(
+            t=float(d.time), joint_q=q, joint_qd=qd, base_pos=d.qpos[rq:rq + 3].copy(),
+            base_quat=d.qpos[rq + 3:rq + 7].copy(), base_linvel=d.qvel[rd:rd + 3].copy(),
+            gyro=d.qvel[rd + 3:rd + 6].copy(), ball_pos=bp, ball_vel=bv, ball_angvel=bw, foot_contact=contact)

@@ -1,0 +1,73 @@
+"""Backends by name: the built-in ones and third-party ones registered through
+the entry-point group `kickbench.backends`. An engine that is not installed is
+listed as unavailable with the extra that installs it; it never crashes an import."""
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+from importlib.metadata import entry_points
+
+from .base import Backend
+
+ENTRY_POINT_GROUP = "kickbench.backends"
+BUILTIN = {
+    "mujoco": ("kickbench.backends.mujoco_backend:MujocoBackend", "mujoco"),
+    "pybullet": ("kickbench.backends.pybullet_backend:PybulletBackend", "pybullet"),
+    "dart": ("kickbench.backends.dart_backend:DartBackend", "dart"),
+    "mjx": ("kickbench.backends.mjx_backend:MjxBackend", "mjx"),
+}
+
+
+class BackendUnavailable(RuntimeError):
+    pass
+
+
+@dataclass(frozen=True)
+class BackendInfo:
+    name: str
+    target: str  # "module:Class"
+    extra: str
+    available: bool
+    version: str  # engine version, or why it is unavailable
+
+
+def _targets() -> dict[str, tuple[str, str]]:
+    found = dict(BUILTIN)
+    for ep in entry_points(group=ENTRY_POINT_GROUP):
+        if ep.name not in found:
+            found[ep.name] = (ep.value, ep.name)
+    return found
+
+
+def _load(target: str) -> type[Backend]:
+    module, _, cls = target.partition(":")
+    return getattr(importlib.import_module(module), cls)
+
+
+def backend_info(name: str) -> BackendInfo:
+    targets = _targets()
+    if name not in targets:
+        raise BackendUnavailable(f"unknown backend {name!r}; known: {', '.join(sorted(targets))}")
+    target, extra = targets[name]
+    try:
+        cls = _load(target)
+        version = cls.engine_version()
+        return BackendInfo(name, target, getattr(cls, "extra", extra), True, version)
+    except ModuleNotFoundError as e:
+        if e.name and e.name.startswith("kickbench.backends.") and e.name.split(".")[-1] == target.split(":")[0].split(".")[-1]:
+            return BackendInfo(name, target, extra, False, "not implemented in this version")
+        return BackendInfo(name, target, extra, False,
+                           f"not installed ({e.name}): pip install 'kickbench[{extra}]'")
+    except ImportError as e:
+        return BackendInfo(name, target, extra, False, f"import failed ({e}): pip install 'kickbench[{extra}]'")
+
+
+def list_backends() -> list[BackendInfo]:
+    return [backend_info(n) for n in _targets()]
+
+
+def get_backend(name: str) -> Backend:
+    info = backend_info(name)
+    if not info.available:
+        raise BackendUnavailable(f"backend {name!r} is unavailable: {info.version}")
+    return _load(info.target)()

@@ -1,0 +1,199 @@
+"""The walking (and kicking) controller as a functional core.
+
+`Controller` holds only constants (configuration, preview gains, the CoM offset
+of the model). `init_state` and `step` are pure functions of an explicit
+`CtrlState`, the footstep `Plan` and an engine-neutral `Obs`, written against an
+array namespace `xp`: numpy on CPU engines, jax.numpy (jit, vmap) on MJX.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import numpy as np
+
+from . import kicks
+from .gait import GaitConfig, Plan, foot_poses, preview_gains, preview_update, swing_phase, zmp_reference
+from .kinematics import center_of_mass, hip_point, leg_fk, leg_ik, rot_y, rot_z
+from .robot import ADULT135, ANKLE_TO_SOLE, FOOT_X_OFFSET, HIP_DROP, JOINT_NAMES, LEG_JOINTS, Robot
+
+N_JOINTS = len(JOINT_NAMES)
+_LEG = {side: np.array([JOINT_NAMES.index(f"{side[0]}_{j}") for j in LEG_JOINTS]) for side in ("left", "right")}
+_ARMS = {n: JOINT_NAMES.index(n) for n in JOINT_NAMES if not any(k in n for k in ("hip", "knee", "ankle"))}
+
+
+class Obs(NamedTuple):
+    """What the controller sees: trunk orientation (w, x, y, z) and the trunk
+    gyro (body frame, rad/s)."""
+
+    quat: np.ndarray
+    gyro: np.ndarray
+
+
+class CtrlState(NamedTuple):
+    t: np.ndarray  # time of the next tick
+    com: np.ndarray  # (2, 3): x/y cart state (pos, vel, acc)
+    esum: np.ndarray  # (2,): integral of ZMP error
+    q_ref: np.ndarray  # (N_JOINTS,): last joint targets
+
+
+@dataclass(frozen=True)
+class Feedback:
+    """IMU balance feedback: trunk attitude error (rad) and rate (rad/s) into
+    hip and ankle pitch/roll targets."""
+
+    hip_pitch: float = 0.3
+    hip_pitch_rate: float = 0.0
+    ankle_pitch: float = 0.0  # attitude into the ankle made walking drift forward (docs/gait.md)
+    ankle_pitch_rate: float = 0.02
+    hip_roll: float = 0.3
+    hip_roll_rate: float = 0.0
+    ankle_roll: float = 0.3
+    ankle_roll_rate: float = 0.02
+    swing_level: float = 1.0  # swing hip counter-rotates the trunk tilt, keeping the swing foot level in the world
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    dt: float = 0.01  # control period, s
+    hip_height: float = 0.60  # hip point above the ground, m
+    horizon: float = 1.6  # preview, s
+    lean: float = 0.0  # trunk pitch, rad
+    gait: GaitConfig = GaitConfig()
+    feedback: Feedback = Feedback()
+    arm_pose: tuple[tuple[str, float], ...] = (
+        ("l_shoulder_pitch", 0.0), ("l_shoulder_roll", 0.15), ("l_elbow_pitch", -0.5),
+        ("r_shoulder_pitch", 0.0), ("r_shoulder_roll", -0.15), ("r_elbow_pitch", -0.5),
+        ("neck_yaw", 0.0), ("head_pitch", 0.3))
+
+
+def _quat_tilt(xp, quat):
+    """(roll, pitch) of the trunk from its quaternion, yaw-free."""
+    w, x, y, z = quat[0], quat[1], quat[2], quat[3]
+    g0 = 2.0 * (x * z - w * y)
+    g1 = 2.0 * (y * z + w * x)
+    g2 = 1.0 - 2.0 * (x * x + y * y)
+    return xp.arctan2(g1, g2), xp.arctan2(-g0, xp.sqrt(g1 * g1 + g2 * g2))
+
+
+@dataclass(frozen=True)
+class Controller:
+    config: ControllerConfig = ControllerConfig()
+    robot: Robot = ADULT135
+    gains: object = field(init=False, repr=False)
+    com_offset: np.ndarray = field(init=False, repr=False)  # CoM minus trunk origin, trunk frame
+    z_c: float = field(init=False)
+    arm_q: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self):
+        cfg = self.config
+        q = self.standing_pose()
+        trunk_z = cfg.hip_height + HIP_DROP
+        com = center_of_mass(dict(zip(JOINT_NAMES, q)), base_pos=(0.0, 0.0, trunk_z))
+        object.__setattr__(self, "com_offset", com - np.array([0.0, 0.0, trunk_z]))
+        object.__setattr__(self, "z_c", float(com[2]))
+        object.__setattr__(self, "gains", preview_gains(cfg.dt, float(com[2]), cfg.horizon))
+        arm = np.zeros(N_JOINTS)
+        for name, v in cfg.arm_pose:
+            arm[JOINT_NAMES.index(name)] = v
+        object.__setattr__(self, "arm_q", arm)
+
+    # -- constants ---------------------------------------------------------
+    def standing_pose(self) -> np.ndarray:
+        """Joint angles standing with feet at +-foot_y under the hip height."""
+        cfg = self.config
+        q = np.zeros(N_JOINTS)
+        for name, v in cfg.arm_pose:
+            q[JOINT_NAMES.index(name)] = v
+        for side, sgn in (("left", 1.0), ("right", -1.0)):
+            ankle = np.array([-FOOT_X_OFFSET, sgn * cfg.gait.foot_y, ANKLE_TO_SOLE]) - \
+                np.array([0.0, 0.0, cfg.hip_height]) - np.array([0.0, hip_point(side)[1], 0.0])
+            ql, ok = leg_ik(np, ankle, np.eye(3))
+            if not ok:
+                raise ValueError(f"hip_height {cfg.hip_height} m is beyond the straight leg")
+            q[_LEG[side]] = ql
+        return q
+
+    def initial_trunk_pose(self, plan: Plan) -> np.ndarray:
+        """Trunk origin (x, y, z) so that the CoM sits over the initial ZMP."""
+        z = plan.zmp_from[0]
+        return np.array([z[0] - self.com_offset[0], z[1] - self.com_offset[1],
+                         self.config.hip_height + HIP_DROP])
+
+    # -- pure functions ------------------------------------------------------
+    def init_state(self, xp, plan: Plan) -> CtrlState:
+        z0 = plan.zmp_from[0]
+        com = xp.stack([xp.stack([z0[0], 0.0 * z0[0], 0.0 * z0[0]]), xp.stack([z0[1], 0.0 * z0[1], 0.0 * z0[1]])])
+        q = xp.asarray(self.standing_pose())
+        return CtrlState(t=xp.asarray(0.0) + 0.0 * z0[0], com=com, esum=xp.zeros(2) + 0.0 * z0[0], q_ref=q)
+
+    def step(self, xp, plan: Plan, state: CtrlState, obs: Obs):
+        """One control tick: returns (next state, joint targets (N_JOINTS,), info)."""
+        cfg = self.config
+        g = self.gains
+        dt = cfg.dt
+        t = state.t
+        horizon = g.Gd.shape[0]
+        future = t + dt * xp.arange(1, horizon + 1)
+        z_now = zmp_reference(xp, plan, t[None])[0]
+        z_fut = zmp_reference(xp, plan, future)
+        cx, ex, px = preview_update(xp, g, state.com[0], state.esum[0], z_now[0], z_fut[:, 0])
+        cy, ey, py = preview_update(xp, g, state.com[1], state.esum[1], z_now[1], z_fut[:, 1])
+        t_next = t + dt
+
+        feet = foot_poses(xp, plan, t_next)  # (2, 4)
+        yaw = xp.arctan2(xp.sin(feet[0, 3]) + xp.sin(feet[1, 3]), xp.cos(feet[0, 3]) + xp.cos(feet[1, 3]))
+        r_trunk = rot_z(xp, yaw) @ rot_y(xp, xp.asarray(cfg.lean) + 0.0 * yaw)
+        off = r_trunk @ xp.asarray(self.com_offset)
+        trunk = xp.stack([cx[0] - off[0], cy[0] - off[1], 0.0 * cx[0] + cfg.hip_height + HIP_DROP])
+
+        # Kick offsets on the swing foot (sagittal, along the foot's heading).
+        k, tau, _ = swing_phase(xp, plan, t_next)
+        dx, dz, dknee = kicks.swing_offset(xp, plan.kick_kind[k], plan.kick_param[k], tau)
+        swing_left = plan.swing[k] == 0
+        swing_right = plan.swing[k] == 1
+
+        roll, pitch = _quat_tilt(xp, obs.quat)
+        fb = cfg.feedback
+        e_pitch = pitch - cfg.lean
+        e_roll = roll
+        q = xp.asarray(self.arm_q)
+        unreachable = xp.asarray(False)
+        for i, side in enumerate(("left", "right")):
+            is_swing = swing_left if i == 0 else swing_right
+            f = feet[i]
+            fyaw = f[3]
+            ddx = xp.where(is_swing, dx, 0.0)
+            ddz = xp.where(is_swing, dz, 0.0)
+            heading = xp.stack([xp.cos(fyaw), xp.sin(fyaw), 0.0 * fyaw])
+            centre = xp.stack([f[0], f[1], f[2] + ANKLE_TO_SOLE]) + heading * ddx + xp.asarray([0.0, 0.0, 1.0]) * ddz
+            ankle_w = centre - heading * FOOT_X_OFFSET
+            r_foot_w = rot_z(xp, fyaw)
+            ankle_rel = r_trunk.T @ (ankle_w - trunk) - xp.asarray(hip_point(side))
+            ql, ok = leg_ik(xp, ankle_rel, r_trunk.T @ r_foot_w)
+            unreachable = unreachable | ~ok
+            hip_roll_fb = xp.where(is_swing, -fb.swing_level * e_roll,
+                                   fb.hip_roll * e_roll + fb.hip_roll_rate * obs.gyro[0])
+            hip_pitch_fb = xp.where(is_swing, -fb.swing_level * e_pitch,
+                                    fb.hip_pitch * e_pitch + fb.hip_pitch_rate * obs.gyro[1])
+            ql = ql + xp.stack([0.0 * e_pitch, hip_roll_fb, hip_pitch_fb,
+                                xp.where(is_swing, dknee, 0.0),
+                                fb.ankle_pitch * e_pitch + fb.ankle_pitch_rate * obs.gyro[1],
+                                fb.ankle_roll * e_roll + fb.ankle_roll_rate * obs.gyro[0]])
+            q = q + _scatter(xp, _LEG[side], ql)
+        state = CtrlState(t=t_next, com=xp.stack([cx, cy]), esum=xp.stack([ex, ey]), q_ref=q)
+        info = dict(zmp_ref=z_now, zmp_model=xp.stack([px, py]), trunk_ref=trunk, feet=feet,
+                    unreachable=unreachable, step=k)
+        return state, q, info
+
+
+def _scatter(xp, idx: np.ndarray, values):
+    """Vector of N_JOINTS zeros with `values` at the (static) indices `idx`."""
+    m = np.zeros((N_JOINTS, len(idx)))
+    m[idx, np.arange(len(idx))] = 1.0
+    return xp.asarray(m) @ values
+
+
+def leg_pose_check(q6) -> tuple[np.ndarray, np.ndarray]:
+    """FK of one leg (numpy), for tests and plots."""
+    return leg_fk(np, np.asarray(q6))

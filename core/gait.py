@@ -1,0 +1,218 @@
+"""ZMP gait: footstep plans, ZMP reference, preview control, swing-foot trajectories.
+
+The planner (`plan_steps`) runs once per trial in numpy and emits a `Plan` of
+fixed-size arrays. Everything that runs every control tick (`zmp_reference`,
+`foot_poses`, `preview_update`) is a pure function of the plan, the time and an
+explicit state, written against an array namespace `xp` so the same code runs in
+numpy and under jax.jit / jax.vmap.
+
+Preview control: Kajita et al. 2003 cart-table model with the integral-action
+form (Katayama 1985): state (x, x_dot, x_ddot), input jerk, output ZMP
+p = x - z_c / g x_ddot; gains from the discrete algebraic Riccati equation.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple, Sequence
+
+import numpy as np
+
+GRAVITY = 9.81
+NO_SWING = -1
+LEFT, RIGHT = 0, 1
+KICK_PARAMS = 16  # length of the per-step kick parameter vector (core/kicks.py)
+
+
+class Plan(NamedTuple):
+    """Footsteps as fixed-size arrays; step k starts at t0[k]. Foot poses are the
+    foot centre (x, y, yaw) on the ground; index 0 is the left foot."""
+
+    t0: np.ndarray  # (N,)
+    dur: np.ndarray  # (N,)
+    ds: np.ndarray  # (N,) double-support time at the step's start
+    swing: np.ndarray  # (N,) NO_SWING, LEFT or RIGHT
+    foot_from: np.ndarray  # (N, 2, 3)
+    foot_to: np.ndarray  # (N, 2, 3)
+    zmp_from: np.ndarray  # (N, 2)
+    zmp_to: np.ndarray  # (N, 2)
+    lift: np.ndarray  # (N,) swing height
+    kick_kind: np.ndarray  # (N,) 0: none, see core/kicks.py
+    kick_param: np.ndarray  # (N, KICK_PARAMS)
+
+
+@dataclass(frozen=True)
+class GaitConfig:
+    step_hz: float = 2.4  # steps per second (NimbRo's gait frequency)
+    double_support: float = 0.2  # fraction of a nominal step
+    foot_y: float = 0.10  # foot centres at y = +-foot_y (feet 0.17 m wide: 3 cm gap)
+    lift: float = 0.045  # swing height, m
+    stand_time: float = 0.6  # standing before the first step, s
+    settle_time: float = 2.0  # standing after the last step, s
+
+    @property
+    def step_time(self) -> float:
+        return 1.0 / self.step_hz
+
+
+def _pose_offset(c: np.ndarray, dx: float, dy: float) -> np.ndarray:
+    cy, sy = np.cos(c[2]), np.sin(c[2])
+    return np.array([c[0] + cy * dx - sy * dy, c[1] + sy * dx + cy * dy, c[2]])
+
+
+def plan_steps(n_steps: int, velocity: Sequence[float] = (0.0, 0.0, 0.0),
+               cfg: GaitConfig = GaitConfig(), first_swing: int = LEFT,
+               durations: dict[int, float] | None = None, kicks: dict[int, tuple[int, np.ndarray]] | None = None,
+               start: Sequence[float] = (0.0, 0.0, 0.0), pad_to: int | None = None) -> Plan:
+    """Plan `n_steps` walking steps at `velocity` = (vx, vy, yaw rate) in the
+    robot frame, then a closing step and a stand.
+
+    `durations` overrides single steps' durations (1-based walking step index);
+    `kicks` maps a walking step index to (kick kind, kick parameter vector) and
+    that step then swings the kick (core/kicks.py). Lateral and turning motion
+    happen on steps whose swing foot leads the motion, so the feet never cross.
+    """
+    if n_steps < 0:
+        raise ValueError(f"n_steps must be >= 0, got {n_steps}")
+    durations = durations or {}
+    kicks = kicks or {}
+    t_nom = cfg.step_time
+    ds_nom = cfg.double_support * t_nom
+    centre = np.asarray(start, float)
+    feet = np.stack([_pose_offset(centre, 0.0, cfg.foot_y), _pose_offset(centre, 0.0, -cfg.foot_y)])
+    rows = []
+    mid = feet[:, :2].mean(axis=0)
+    rows.append(dict(dur=cfg.stand_time, ds=0.0, swing=NO_SWING, f0=feet.copy(), f1=feet.copy(),
+                     z0=mid, z1=mid, lift=0.0, kind=0, kp=np.zeros(KICK_PARAMS)))
+    zmp = mid
+    vx, vy, wz = (float(v) for v in velocity)
+    side = first_swing
+    for k in range(1, n_steps + 2):
+        closing = k == n_steps + 1
+        dur = float(durations.get(k, t_nom))
+        if dur <= ds_nom:
+            raise ValueError(f"step {k}: duration {dur:.3f} s must exceed the double support {ds_nom:.3f} s")
+        # Advance of the body centre for this step; lateral/turn only when leading.
+        lead = 1.0 if side == LEFT else -1.0
+        adv_x = 0.0 if closing else vx * t_nom
+        adv_y = 0.0 if closing else (2.0 * vy * t_nom if vy * lead > 0 else 0.0)
+        adv_yaw = 0.0 if closing else (2.0 * wz * t_nom if wz * lead > 0 else 0.0)
+        centre = _pose_offset(centre, adv_x, adv_y)
+        centre[2] += adv_yaw
+        support = 1 - side
+        f0 = feet.copy()
+        feet[side] = _pose_offset(centre, 0.0, cfg.foot_y * (1.0 if side == LEFT else -1.0))
+        z_to = feet[support, :2].copy()
+        kind, kp = kicks.get(k, (0, np.zeros(KICK_PARAMS)))
+        rows.append(dict(dur=dur, ds=ds_nom, swing=side, f0=f0, f1=feet.copy(), z0=zmp, z1=z_to,
+                         lift=cfg.lift, kind=int(kind), kp=np.asarray(kp, float)))
+        zmp = z_to
+        side = support
+    mid = feet[:, :2].mean(axis=0)
+    rows.append(dict(dur=cfg.settle_time, ds=ds_nom, swing=NO_SWING, f0=feet.copy(), f1=feet.copy(),
+                     z0=zmp, z1=mid, lift=0.0, kind=0, kp=np.zeros(KICK_PARAMS)))
+    n = len(rows) if pad_to is None else pad_to
+    if n < len(rows):
+        raise ValueError(f"plan has {len(rows)} steps, more than pad_to={pad_to}")
+    while len(rows) < n:  # padding: an endless stand
+        last = rows[-1]
+        rows.append(dict(last, dur=1e6, ds=0.0, z0=last["z1"], f0=last["f1"]))
+    t0 = np.concatenate([[0.0], np.cumsum([r["dur"] for r in rows])[:-1]])
+    return Plan(
+        t0=t0, dur=np.array([r["dur"] for r in rows]), ds=np.array([r["ds"] for r in rows]),
+        swing=np.array([r["swing"] for r in rows], dtype=np.int32),
+        foot_from=np.stack([r["f0"] for r in rows]), foot_to=np.stack([r["f1"] for r in rows]),
+        zmp_from=np.stack([r["z0"] for r in rows]), zmp_to=np.stack([r["z1"] for r in rows]),
+        lift=np.array([r["lift"] for r in rows]), kick_kind=np.array([r["kind"] for r in rows], dtype=np.int32),
+        kick_param=np.stack([r["kp"] for r in rows]))
+
+
+def plan_end_time(plan: Plan) -> float:
+    """Time the last real (unpadded) step ends."""
+    real = plan.dur < 1e5
+    return float((plan.t0 + plan.dur)[real].max())
+
+
+# --- Per-tick evaluation (xp) ---------------------------------------------------
+def step_index(xp, plan: Plan, t):
+    return xp.clip(xp.sum(plan.t0 <= t) - 1, 0, plan.t0.shape[0] - 1)
+
+
+def zmp_reference(xp, plan: Plan, ts):
+    """ZMP reference (len(ts), 2) at times ts: linear shift during double
+    support, then the support foot's centre."""
+    k = xp.clip(xp.sum(plan.t0[None, :] <= ts[:, None], axis=1) - 1, 0, plan.t0.shape[0] - 1)
+    a = xp.clip((ts - plan.t0[k]) / xp.maximum(plan.ds[k], 1e-6), 0.0, 1.0)
+    return plan.zmp_from[k] + (plan.zmp_to[k] - plan.zmp_from[k]) * a[:, None]
+
+
+def smoothstep5(s):
+    return s * s * s * (10.0 + s * (-15.0 + 6.0 * s))
+
+
+def swing_phase(xp, plan: Plan, t):
+    """(step index k, time since step start, single-support phase in [0, 1])."""
+    k = step_index(xp, plan, t)
+    tau = t - plan.t0[k]
+    ss = xp.maximum(plan.dur[k] - plan.ds[k], 1e-6)
+    return k, tau, xp.clip((tau - plan.ds[k]) / ss, 0.0, 1.0)
+
+
+def foot_poses(xp, plan: Plan, t):
+    """Planned foot centres (2, 4) = (x, y, z, yaw) at time t, for [left, right].
+    The swing foot moves with a quintic smoothstep and lifts on a raised cosine."""
+    k, _, s = swing_phase(xp, plan, t)
+    f0, f1 = plan.foot_from[k], plan.foot_to[k]
+    h = smoothstep5(s)
+    xy_yaw = f0 + (f1 - f0) * h
+    z = plan.lift[k] * 0.5 * (1.0 - xp.cos(2.0 * np.pi * s))
+    is_swing = xp.stack([plan.swing[k] == LEFT, plan.swing[k] == RIGHT])
+    moving = xp.concatenate([xy_yaw[:, :2], z * xp.ones((2, 1)), xy_yaw[:, 2:]], axis=1)
+    still = xp.concatenate([f1[:, :2], xp.zeros((2, 1)), f1[:, 2:]], axis=1)
+    return xp.where(is_swing[:, None], moving, still)
+
+
+# --- Preview control --------------------------------------------------------------
+class PreviewGains(NamedTuple):
+    A: np.ndarray  # (3, 3)
+    B: np.ndarray  # (3,)
+    C: np.ndarray  # (3,)
+    Gi: float
+    Gx: np.ndarray  # (3,)
+    Gd: np.ndarray  # (H,) gains on the future ZMP reference
+
+
+def preview_gains(dt: float, z_c: float, horizon: float = 1.6, q: float = 1.0, r: float = 1e-6) -> PreviewGains:
+    from scipy.linalg import solve_discrete_are
+
+    A = np.array([[1.0, dt, dt * dt / 2], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
+    B = np.array([[dt**3 / 6], [dt * dt / 2], [dt]])
+    C = np.array([[1.0, 0.0, -z_c / GRAVITY]])
+    # Integral-action (incremental) form: state [e; dx].
+    At = np.block([[np.eye(1), C @ A], [np.zeros((3, 1)), A]])
+    Bt = np.vstack([C @ B, B])
+    Qt = np.zeros((4, 4))
+    Qt[0, 0] = q
+    P = solve_discrete_are(At, Bt, Qt, np.array([[r]]))
+    S = float((r + Bt.T @ P @ Bt)[0, 0])
+    K = (Bt.T @ P @ At) / S
+    Gi, Gx = float(K[0, 0]), K[0, 1:]
+    Ac = At - Bt @ K
+    It = np.array([[1.0], [0.0], [0.0], [0.0]])
+    n = int(round(horizon / dt))
+    Gd = np.zeros(n)
+    X = -Ac.T @ P @ It
+    Gd[0] = -Gi
+    for j in range(1, n):
+        Gd[j] = float((Bt.T @ X)[0, 0]) / S
+        X = Ac.T @ X
+    return PreviewGains(A, B[:, 0], C[0], Gi, Gx, Gd)
+
+
+def preview_update(xp, gains: PreviewGains, x, esum, z_now, z_future):
+    """One preview-control tick for one axis. x: (3,) cart state, esum: integral
+    of ZMP error, z_now: reference now, z_future: (H,) reference at t + dt ... t + H dt.
+    Returns (x_next, esum_next, zmp_model_now)."""
+    p = gains.C @ x
+    esum = esum + (p - z_now)
+    u = -gains.Gi * esum - gains.Gx @ x - gains.Gd @ z_future
+    return gains.A @ x + gains.B * u, esum, p

@@ -1,0 +1,132 @@
+"""Leg kinematics (closed-form 6-DOF IK, FK) and whole-body FK of the description.
+
+Leg joints, in order: hip yaw (z), hip roll (x), hip pitch (y), knee (y),
+ankle pitch (y), ankle roll (x). Hip axes intersect at the hip point, ankle axes
+at the ankle point (see core/robot.py). Positive pitch about +y swings the foot
+backwards; the knee is positive when flexed.
+
+`leg_ik` and `leg_fk` take an array namespace `xp` (numpy or jax.numpy) and use
+no value-dependent Python control flow, so they jit and vmap.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .robot import ADULT135, ANKLE_TO_SOLE, HIP_DROP, HIP_Y, SHANK, THIGH, Robot
+
+
+def rot_x(xp, a):
+    c, s = xp.cos(a), xp.sin(a)
+    return xp.asarray([[1.0, 0.0 * c, 0.0 * c], [0.0 * c, c, -s], [0.0 * c, s, c]])
+
+
+def rot_y(xp, a):
+    c, s = xp.cos(a), xp.sin(a)
+    return xp.asarray([[c, 0.0 * c, s], [0.0 * c, 1.0 + 0.0 * c, 0.0 * c], [-s, 0.0 * c, c]])
+
+
+def rot_z(xp, a):
+    c, s = xp.cos(a), xp.sin(a)
+    return xp.asarray([[c, -s, 0.0 * c], [s, c, 0.0 * c], [0.0 * c, 0.0 * c, 1.0 + 0.0 * c]])
+
+
+def hip_point(side: str) -> np.ndarray:
+    """Hip point in the trunk frame."""
+    return np.array([0.0, HIP_Y if side == "left" else -HIP_Y, -HIP_DROP])
+
+
+def leg_fk(xp, q, thigh: float = THIGH, shank: float = SHANK):
+    """Ankle point position and foot rotation relative to the hip point
+    (trunk-aligned axes) for leg joint angles q (6,)."""
+    r_hip = rot_z(xp, q[0]) @ rot_x(xp, q[1]) @ rot_y(xp, q[2])
+    knee = r_hip @ xp.asarray([0.0, 0.0, -thigh])
+    r_shank = r_hip @ rot_y(xp, q[3])
+    ankle = knee + r_shank @ xp.asarray([0.0, 0.0, -shank])
+    r_foot = r_shank @ rot_y(xp, q[4]) @ rot_x(xp, q[5])
+    return ankle, r_foot
+
+
+def leg_ik(xp, ankle, r_foot, thigh: float = THIGH, shank: float = SHANK):
+    """Joint angles (6,) putting the ankle point at `ankle` with foot rotation
+    `r_foot`, both relative to the hip point with trunk-aligned axes.
+
+    Returns (q, reachable). A target beyond the straight leg (|hip-ankle| >
+    thigh + shank) is not reachable: the solution is the straight leg pointing
+    at it (knee 0) and `reachable` is False, so callers can flag or clip it.
+    """
+    r = r_foot.T @ (-ankle)  # ankle -> hip, in the foot frame
+    c = xp.sqrt(xp.sum(r * r))
+    reach = thigh + shank
+    cos_knee = (c * c - thigh * thigh - shank * shank) / (2.0 * thigh * shank)
+    knee = xp.arccos(xp.clip(cos_knee, -1.0, 1.0))
+    alpha = xp.arcsin(xp.clip(thigh / c * xp.sin(np.pi - knee), -1.0, 1.0))
+    ankle_roll = xp.arctan2(r[1], r[2])
+    ankle_roll = xp.where(ankle_roll > np.pi / 2, ankle_roll - np.pi,
+                          xp.where(ankle_roll < -np.pi / 2, ankle_roll + np.pi, ankle_roll))
+    sign_z = xp.where(r[2] >= 0, 1.0, -1.0)
+    ankle_pitch = -xp.arctan2(r[0], sign_z * xp.sqrt(r[1] * r[1] + r[2] * r[2])) - alpha
+    rr = r_foot @ rot_x(xp, -ankle_roll) @ rot_y(xp, -ankle_pitch - knee)
+    hip_yaw = xp.arctan2(-rr[0, 1], rr[1, 1])
+    cz, sz = xp.cos(hip_yaw), xp.sin(hip_yaw)
+    hip_roll = xp.arctan2(rr[2, 1], -rr[0, 1] * sz + rr[1, 1] * cz)
+    hip_pitch = xp.arctan2(-rr[2, 0], rr[2, 2])
+    q = xp.stack([hip_yaw, hip_roll, hip_pitch, knee, ankle_pitch, ankle_roll])
+    return q, c <= reach * (1.0 + 1e-9)
+
+
+def sole_from_ankle(xp, ankle, r_foot):
+    return ankle + r_foot @ xp.asarray([0.0, 0.0, -ANKLE_TO_SOLE])
+
+
+# --- Whole-body FK (numpy, for planning constants and model checks) ----------
+def _axis_rot(axis, angle: float) -> np.ndarray:
+    axis = np.asarray(axis, float)
+    if axis[0]:
+        return np.asarray(rot_x(np, np.float64(angle * axis[0])))
+    if axis[1]:
+        return np.asarray(rot_y(np, np.float64(angle * axis[1])))
+    return np.asarray(rot_z(np, np.float64(angle * axis[2])))
+
+
+def link_frames(q: dict[str, float], base_pos=(0.0, 0.0, 0.0), base_rot=None,
+                robot: Robot = ADULT135) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """World (position, rotation) of every link frame for joint angles `q` (by name)."""
+    base_rot = np.eye(3) if base_rot is None else np.asarray(base_rot, float)
+    frames: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    for link in robot.links:  # parents come before children in the description
+        if link.parent is None:
+            frames[link.name] = (np.asarray(base_pos, float), base_rot)
+            continue
+        pp, pr = frames[link.parent]
+        pos = pp + pr @ np.asarray(link.pos)
+        rot = pr @ _axis_rot(link.joint.axis, q.get(link.joint.name, 0.0)) if link.joint else pr
+        frames[link.name] = (pos, rot)
+    return frames
+
+
+def center_of_mass(q: dict[str, float], base_pos=(0.0, 0.0, 0.0), base_rot=None,
+                   robot: Robot = ADULT135) -> np.ndarray:
+    frames = link_frames(q, base_pos, base_rot, robot)
+    total = np.zeros(3)
+    for link in robot.links:
+        p, r = frames[link.name]
+        total += link.mass * (p + r @ np.asarray(link.com))
+    return total / robot.total_mass
+
+
+def composite_inertia(names, q: dict[str, float], point, axis, robot: Robot = ADULT135) -> float:
+    """Inertia of the links `names` about the line through `point` along `axis`
+    (trunk frame at the origin, pose `q`), including each servo's armature when
+    the joint lies on that axis."""
+    frames = link_frames(q, robot=robot)
+    axis = np.asarray(axis, float) / np.linalg.norm(axis)
+    point = np.asarray(point, float)
+    total = 0.0
+    for name in names:
+        link = robot.link(name)
+        p, r = frames[name]
+        c = p + r @ np.asarray(link.com)
+        d = c - point
+        world_inertia = r @ np.diag(link.inertia) @ r.T
+        total += float(axis @ world_inertia @ axis) + link.mass * float(d @ d - (d @ axis) ** 2)
+    return total

@@ -1,0 +1,332 @@
+"""adult135: a 20-joint, 1.35 m, 19 kg humanoid with NimbRo-OP2X proportions.
+
+This module is the single source of truth for the robot. Every engine's model
+(MJCF for MuJoCo/MJX, URDF for PyBullet/DART) is generated from `ADULT135`.
+
+Where the numbers come from (see shared/REFERENCE.md):
+- Segment lengths, hip spacing (y = +-0.08 m), shoulder spacing (y = +-0.2056 m)
+  and link masses: the public NimbRo-OP2X xacro (AIS-Bonn/humanoid_op_ros,
+  nimbro_op2x_base.xacro, BSD-3-Clause).
+- Total mass 19 kg and height 1.35 m: Ficht et al., Humanoids 2018. The xacro
+  links sum to 16.618 kg; the 2.382 kg difference (battery, electronics) is put
+  in the trunk.
+- Foot 0.30 x 0.17 m, centre 0.046 m ahead of the ankle: the xacro's collision hull.
+- Actuators: Dynamixel XM540-W270 at 14.8 V (12.9 N m stall, 3.87 rad/s no-load),
+  *unverified* for the OP2X. Leg pitch/roll joints are modelled as driven by two
+  servos (torque multiplier 2), *unverified*: the OP2X legs are parallel linkages.
+
+Modelling choices (ours, documented in docs/model.md):
+- The parallel-linkage legs become the usual serial leg with the same lengths.
+  Hip yaw, roll and pitch axes intersect at one "hip point"; ankle pitch and roll
+  axes intersect at one "ankle point". The xacro's 0.061 + 0.03345 m between hip
+  yaw and hip pitch is put above the hip point (along the yaw axis, so it changes
+  nothing kinematically), and the 0.03345 m ankle pitch-to-roll offset is added to
+  the ankle-to-sole height, so hip point to sole stays 0.685 m with a straight leg.
+  This gives an exact closed-form 6-DOF leg IK (core/kinematics.py).
+- The xacro puts every centre of mass at its joint frame and has no limits. Here
+  each link's mass sits in a primitive solid whose centre is the link's centre of
+  mass and whose uniform-density inertia is the link's inertia.
+- Armature (reflected rotor inertia) 0.015 kg m^2 per servo and friction loss
+  0.05 N m per servo are estimates (*unverified*), scaled by the servo count.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+# --- Dimensions (m) -------------------------------------------------------
+HIP_Y = 0.08  # hip yaw axes at y = +-0.08
+HIP_DROP = 0.061 + 0.03345  # trunk origin (hip yaw level) to the hip point
+THIGH = 0.29835
+SHANK = 0.29835
+ANKLE_TO_SOLE = 0.055 + 0.03345  # ankle point to sole plane
+LEG_LENGTH = THIGH + SHANK + ANKLE_TO_SOLE  # hip point to sole, straight: 0.685
+FOOT_LENGTH = 0.30
+FOOT_WIDTH = 0.17
+FOOT_HEIGHT = 0.07  # box from the sole up to just below the ankle point
+FOOT_X_OFFSET = 0.046  # foot centre ahead of the ankle
+FOOT_TIP_X = FOOT_X_OFFSET + FOOT_LENGTH / 2  # foot tip ahead of the ankle: 0.196
+SHOULDER_Y = 0.2056
+SHOULDER_Z = 0.28  # above the trunk origin
+UPPER_ARM = 0.25
+LOWER_ARM = 0.25
+TRUNK_SIZE = (0.18, 0.30, 0.33)  # x, y, z of the trunk box, bottom at the origin
+NECK_Z = 0.33
+NECK_LENGTH = 0.05
+HEAD_SIZE = (0.16, 0.16, 0.19)
+
+# --- Actuator (Dynamixel XM540-W270 class at 14.8 V) ------------------------
+STALL_TORQUE = 12.9  # N m per servo
+NO_LOAD_SPEED = 3.87  # rad/s (37 rpm)
+ARMATURE_PER_SERVO = 0.015  # kg m^2, estimate
+FRICTIONLOSS_PER_SERVO = 0.05  # N m, estimate
+DAMPING_PER_SERVO = 0.05  # N m s/rad, viscous, estimate
+
+TOTAL_MASS = 19.0
+XACRO_MASS = 16.618
+
+
+@dataclass(frozen=True)
+class Geom:
+    """A primitive collision/visual shape in its link's frame.
+
+    kind: "box" (size = half extents), "capsule" (size = (radius,), from/to the
+    end points), "sphere" (size = (radius,)).
+    """
+
+    name: str
+    kind: str
+    size: tuple[float, ...]
+    pos: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    fromto: tuple[float, float, float, float, float, float] | None = None
+    contact: bool = True  # foot boxes, shanks and the trunk collide; others are visual
+
+
+@dataclass(frozen=True)
+class Joint:
+    name: str
+    axis: tuple[float, float, float]
+    lower: float
+    upper: float
+    servos: int = 1  # servos driving this joint (torque multiplier)
+
+    @property
+    def armature(self) -> float:
+        return ARMATURE_PER_SERVO * self.servos
+
+    @property
+    def frictionloss(self) -> float:
+        return FRICTIONLOSS_PER_SERVO * self.servos
+
+    @property
+    def damping(self) -> float:
+        return DAMPING_PER_SERVO * self.servos
+
+
+@dataclass(frozen=True)
+class Link:
+    """A rigid body. `pos` is its frame origin in the parent frame (no rotation:
+    every frame is parallel to the trunk in the zero pose). Inertia is the
+    diagonal at the centre of mass, in the link frame."""
+
+    name: str
+    parent: str | None
+    pos: tuple[float, float, float]
+    joint: Joint | None
+    mass: float
+    com: tuple[float, float, float]
+    inertia: tuple[float, float, float]
+    geoms: tuple[Geom, ...] = field(default_factory=tuple)
+
+
+@dataclass(frozen=True)
+class Robot:
+    name: str
+    links: tuple[Link, ...]
+
+    @property
+    def joints(self) -> tuple[Joint, ...]:
+        return tuple(link.joint for link in self.links if link.joint is not None)
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        return tuple(j.name for j in self.joints)
+
+    @property
+    def total_mass(self) -> float:
+        return sum(link.mass for link in self.links)
+
+    def link(self, name: str) -> Link:
+        for link in self.links:
+            if link.name == name:
+                return link
+        raise KeyError(f"robot {self.name!r} has no link {name!r}")
+
+    def joint(self, name: str) -> Joint:
+        for j in self.joints:
+            if j.name == name:
+                return j
+        raise KeyError(f"robot {self.name!r} has no joint {name!r}")
+
+    def children(self, name: str) -> tuple[Link, ...]:
+        return tuple(link for link in self.links if link.parent == name)
+
+
+# --- Inertia of primitive solids -----------------------------------------
+def box_inertia(mass: float, size: tuple[float, float, float]) -> tuple[float, float, float]:
+    """Diagonal inertia of a uniform box with full edge lengths `size`."""
+    x, y, z = size
+    return (mass * (y * y + z * z) / 12, mass * (x * x + z * z) / 12, mass * (x * x + y * y) / 12)
+
+
+def rod_inertia(mass: float, length: float, radius: float, axis: int = 2) -> tuple[float, float, float]:
+    """Diagonal inertia of a uniform solid cylinder along `axis`."""
+    along = 0.5 * mass * radius * radius
+    across = mass * (3 * radius * radius + length * length) / 12
+    out = [across, across, across]
+    out[axis] = along
+    return tuple(out)
+
+
+def sphere_inertia(mass: float, radius: float, shell: bool = False) -> tuple[float, float, float]:
+    k = 2.0 / 3.0 if shell else 2.0 / 5.0
+    i = k * mass * radius * radius
+    return (i, i, i)
+
+
+def _leg(side: str) -> list[Link]:
+    s = 1.0 if side == "left" else -1.0
+    p = side[0]  # "l" / "r"
+    hip_roll_range = (-0.35, 0.75) if s > 0 else (-0.75, 0.35)  # outward abduction larger
+    ankle_roll_range = (-0.6, 0.6)
+    # Centres of mass (link frame), chosen along each segment (see module doc).
+    thigh_com = (0.0, 0.0, -0.12)
+    shank_com = (0.0, 0.0, -0.11)
+    foot_com = (FOOT_X_OFFSET, 0.0, -ANKLE_TO_SOLE + FOOT_HEIGHT / 2)
+    return [
+        Link(f"{p}_hip_yaw_link", "trunk", (0.0, s * HIP_Y, -HIP_DROP),
+             Joint(f"{p}_hip_yaw", (0, 0, 1), -0.8, 0.8, servos=1),
+             0.315, (0.0, 0.0, 0.045), rod_inertia(0.315, 0.06, 0.03),
+             (Geom(f"{p}_hip_yaw_geom", "capsule", (0.03,), fromto=(0, 0, 0.03, 0, 0, 0.07), contact=False),)),
+        Link(f"{p}_hip_roll_link", f"{p}_hip_yaw_link", (0.0, 0.0, 0.0),
+             Joint(f"{p}_hip_roll", (1, 0, 0), *hip_roll_range, servos=2),
+             0.527, (0.0, 0.0, 0.0), rod_inertia(0.527, 0.10, 0.035, axis=0),
+             (Geom(f"{p}_hip_roll_geom", "capsule", (0.035,), fromto=(-0.05, 0, 0, 0.05, 0, 0), contact=False),)),
+        Link(f"{p}_thigh", f"{p}_hip_roll_link", (0.0, 0.0, 0.0),
+             Joint(f"{p}_hip_pitch", (0, 1, 0), -2.0, 1.0, servos=2),
+             0.555, thigh_com, rod_inertia(0.555, THIGH, 0.04),
+             (Geom(f"{p}_thigh_geom", "capsule", (0.045,), fromto=(0, 0, -0.04, 0, 0, -THIGH + 0.04), contact=False),)),
+        Link(f"{p}_shank", f"{p}_thigh", (0.0, 0.0, -THIGH),
+             Joint(f"{p}_knee_pitch", (0, 1, 0), 0.0, 2.5, servos=2),
+             1.834, shank_com, rod_inertia(1.834, SHANK, 0.045),
+             (Geom(f"{p}_shank_geom", "capsule", (0.045,), fromto=(0, 0, -0.05, 0, 0, -SHANK + 0.06), contact=True),)),
+        Link(f"{p}_ankle_link", f"{p}_shank", (0.0, 0.0, -SHANK),
+             Joint(f"{p}_ankle_pitch", (0, 1, 0), -1.2, 1.2, servos=2),
+             0.527, (0.0, 0.0, 0.0), rod_inertia(0.527, 0.10, 0.035, axis=1),
+             (Geom(f"{p}_ankle_geom", "capsule", (0.035,), fromto=(0, -0.05, 0, 0, 0.05, 0), contact=False),)),
+        Link(f"{p}_foot", f"{p}_ankle_link", (0.0, 0.0, 0.0),
+             Joint(f"{p}_ankle_roll", (1, 0, 0), *ankle_roll_range, servos=1),
+             0.500, foot_com, box_inertia(0.500, (FOOT_LENGTH, FOOT_WIDTH, FOOT_HEIGHT)),
+             (Geom(f"{p}_foot_geom", "box", (FOOT_LENGTH / 2, FOOT_WIDTH / 2, FOOT_HEIGHT / 2),
+                   pos=foot_com, contact=True),)),
+    ]
+
+
+def _arm(side: str) -> list[Link]:
+    s = 1.0 if side == "left" else -1.0
+    p = side[0]
+    return [
+        Link(f"{p}_shoulder_link", "trunk", (0.0, s * SHOULDER_Y, SHOULDER_Z),
+             Joint(f"{p}_shoulder_pitch", (0, 1, 0), -3.0, 3.0),
+             0.160, (0.0, 0.0, 0.0), rod_inertia(0.160, 0.06, 0.03, axis=1),
+             (Geom(f"{p}_shoulder_geom", "sphere", (0.035,), contact=False),)),
+        Link(f"{p}_upper_arm", f"{p}_shoulder_link", (0.0, 0.0, 0.0),
+             Joint(f"{p}_shoulder_roll", (1, 0, 0), *((-0.3, 1.6) if s > 0 else (-1.6, 0.3))),
+             0.523, (0.0, 0.0, -UPPER_ARM / 2), rod_inertia(0.523, UPPER_ARM, 0.035),
+             (Geom(f"{p}_upper_arm_geom", "capsule", (0.035,), fromto=(0, 0, -0.02, 0, 0, -UPPER_ARM), contact=False),)),
+        Link(f"{p}_lower_arm", f"{p}_upper_arm", (0.0, 0.0, -UPPER_ARM),
+             Joint(f"{p}_elbow_pitch", (0, 1, 0), -2.2, 0.0),
+             0.475, (0.0, 0.0, -LOWER_ARM / 2), rod_inertia(0.475, LOWER_ARM, 0.03),
+             (Geom(f"{p}_lower_arm_geom", "capsule", (0.03,), fromto=(0, 0, -0.02, 0, 0, -LOWER_ARM), contact=False),)),
+    ]
+
+
+def build_adult135() -> Robot:
+    trunk_mass = 5.067 + (TOTAL_MASS - XACRO_MASS)
+    trunk_com = (0.0, 0.0, 0.15)
+    trunk = Link("trunk", None, (0.0, 0.0, 0.0), None, trunk_mass, trunk_com,
+                 box_inertia(trunk_mass, TRUNK_SIZE),
+                 (Geom("trunk_geom", "box", tuple(v / 2 for v in TRUNK_SIZE),
+                       pos=(0.0, 0.0, TRUNK_SIZE[2] / 2), contact=True),))
+    neck = Link("neck", "trunk", (0.0, 0.0, NECK_Z), Joint("neck_yaw", (0, 0, 1), -1.5, 1.5),
+                0.196, (0.0, 0.0, 0.03), rod_inertia(0.196, 0.06, 0.03),
+                (Geom("neck_geom", "capsule", (0.03,), fromto=(0, 0, 0, 0, 0, NECK_LENGTH), contact=False),))
+    head = Link("head", "neck", (0.0, 0.0, NECK_LENGTH), Joint("head_pitch", (0, 1, 0), -0.8, 1.2),
+                0.523, (0.0, 0.0, HEAD_SIZE[2] / 2), box_inertia(0.523, HEAD_SIZE),
+                (Geom("head_geom", "box", tuple(v / 2 for v in HEAD_SIZE),
+                      pos=(0.0, 0.0, HEAD_SIZE[2] / 2), contact=False),))
+    links = [trunk, *_leg("left"), *_leg("right"), *_arm("left"), *_arm("right"), neck, head]
+    return Robot("adult135", tuple(links))
+
+
+ADULT135 = build_adult135()
+JOINT_NAMES = ADULT135.joint_names
+N_JOINTS = len(JOINT_NAMES)
+LEG_JOINTS = ("hip_yaw", "hip_roll", "hip_pitch", "knee_pitch", "ankle_pitch", "ankle_roll")
+
+
+def joint_index(name: str) -> int:
+    return JOINT_NAMES.index(name)
+
+
+def leg_joint_indices(side: str) -> np.ndarray:
+    p = side[0]
+    return np.array([joint_index(f"{p}_{j}") for j in LEG_JOINTS])
+
+
+def robot_height(robot: Robot = ADULT135) -> float:
+    """Standing height, sole to top of head, straight legs."""
+    head_top = NECK_Z + NECK_LENGTH + HEAD_SIZE[2]
+    return HIP_DROP + LEG_LENGTH + head_top
+
+
+# --- Ball and field -----------------------------------------------------------
+@dataclass(frozen=True)
+class Ball:
+    """FIFA size 5: r 0.11 m, 0.43 kg, thin shell (I = 2/3 m r^2)."""
+
+    radius: float = 0.11
+    mass: float = 0.43
+    restitution: float = 0.6  # ball-turf, normal; calibrated per engine with a drop test
+
+    @property
+    def inertia(self) -> float:
+        return 2.0 / 3.0 * self.mass * self.radius**2
+
+
+@dataclass(frozen=True)
+class Turf:
+    """Artificial turf. Rolling resistance is the project's own model
+    (core/turf.py) applied as a force/torque by every backend; engine-native
+    rolling friction is off everywhere."""
+
+    rolling_deceleration: float = 0.30  # m/s^2 (B-Human's measured value)
+    friction: float = 0.8  # Coulomb, ball-turf and foot-turf
+
+
+@dataclass(frozen=True)
+class Scene:
+    robot: Robot = ADULT135
+    ball: Ball = Ball()
+    turf: Turf = Turf()
+    timestep: float = 0.002  # physics step, s (every engine)
+    foot_friction: float = 1.0
+
+    def with_ball(self, **kw) -> "Scene":
+        return replace(self, ball=replace(self.ball, **kw))
+
+    def with_turf(self, **kw) -> "Scene":
+        return replace(self, turf=replace(self.turf, **kw))
+
+
+def link_world_inertia_about(robot: Robot, names: list[str], origins: dict[str, np.ndarray],
+                             point: np.ndarray, axis: np.ndarray) -> float:
+    """Composite inertia of `names` about the line through `point` along `axis`.
+    `origins` gives each link frame's world position (frames parallel to world)."""
+    axis = np.asarray(axis, float) / np.linalg.norm(axis)
+    total = 0.0
+    for name in names:
+        link = robot.link(name)
+        c = origins[name] + np.asarray(link.com)
+        r = c - point
+        d2 = float(r @ r - (r @ axis) ** 2)
+        i_axis = float(np.asarray(link.inertia) @ (axis * axis))
+        total += i_axis + link.mass * d2
+    return total
+
+
+__all__ = [
+    "ADULT135", "Ball", "Geom", "Joint", "JOINT_NAMES", "LEG_JOINTS", "Link", "N_JOINTS",
+    "Robot", "Scene", "Turf", "joint_index", "leg_joint_indices",
+]

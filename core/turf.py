@@ -1,0 +1,39 @@
+"""Rolling resistance of the ball on turf: the project's own model, applied by
+every backend as an external force and torque on the ball at every physics step.
+
+While the ball touches the ground and moves, it gets a force -m a v_hat at its
+centre and a torque that removes spin at the matching rate (I a / r about the
+rolling axis), so a rolling ball decelerates at `a` without asking the contact
+friction for anything. Engine-native rolling friction is off everywhere.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+CONTACT_SLACK = 0.005  # m above the radius that still counts as touching
+SPEED_EPS = 0.02  # m/s: below this the resistance fades linearly (no chatter at rest)
+
+
+def rolling_resistance(xp, pos, vel, angvel, radius, mass, inertia, decel):
+    """Force (3,) and torque (3,) on the ball, world frame."""
+    touching = pos[2] <= radius + CONTACT_SLACK
+    vh = xp.stack([vel[0], vel[1], 0.0 * vel[2]])
+    speed = xp.sqrt(vh[0] ** 2 + vh[1] ** 2)
+    fade = xp.clip(speed / SPEED_EPS, 0.0, 1.0)
+    direction = vh / xp.maximum(speed, 1e-9)
+    gain = xp.where(touching, fade, 0.0)
+    force = -mass * decel * gain * direction
+    # Rolling axis for motion along d on the ground is z x d.
+    roll_axis = xp.stack([-direction[1], direction[0], 0.0 * direction[0]])
+    spin = angvel @ roll_axis
+    spin_fade = xp.clip(xp.abs(spin) * radius / SPEED_EPS, 0.0, 1.0)
+    torque = -inertia * decel / radius * xp.where(touching, spin_fade, 0.0) * xp.sign(spin) * roll_axis
+    return force, torque
+
+
+def rolling_distance(speed: float, decel: float) -> float:
+    """Distance a ball rolling at `speed` covers before it stops."""
+    return float(speed) ** 2 / (2.0 * decel)
+
+
+__all__ = ["rolling_resistance", "rolling_distance", "np"]

@@ -1,0 +1,237 @@
+"""Scenario files (TOML) parsed into frozen dataclasses, with validation.
+
+Every error names the file, the key, the value and what is allowed, and
+nothing is run or written when a scenario is invalid.
+"""
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+from .core.robot import NO_LOAD_SPEED
+
+
+class ScenarioError(ValueError):
+    pass
+
+
+@dataclass(frozen=True)
+class Walk:
+    name: str
+    velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    duration_s: float | None = None  # walk for this long, or
+    steps: int | None = None  # this many steps
+
+
+@dataclass(frozen=True)
+class GaitSettings:
+    step_hz: float = 2.4
+    double_support: float = 0.2
+    lift: float = 0.045
+    foot_y: float = 0.10
+
+
+@dataclass(frozen=True)
+class BallSettings:
+    radius: float = 0.11
+    mass: float = 0.43
+    restitution: float = 0.6
+
+
+@dataclass(frozen=True)
+class TurfSettings:
+    rolling_deceleration: float = 0.30
+    friction: float = 0.8
+
+
+@dataclass(frozen=True)
+class Scenario:
+    path: str
+    name: str
+    description: str
+    backends: tuple[str, ...] = ("mujoco",)
+    trials: int = 1
+    seed: int = 0
+    timestep: float = 0.002
+    gait: GaitSettings = GaitSettings()
+    ball: BallSettings = BallSettings()
+    turf: TurfSettings = TurfSettings()
+    walks: tuple[Walk, ...] = ()
+    kicks: tuple[Any, ...] = ()  # kick approaches, see kickbench.kick_scenario
+    placements: Any = None
+    extra: dict = field(default_factory=dict)
+
+
+# --- validation helpers -----------------------------------------------------------
+class _Table:
+    """Reads keys from one TOML table and rejects anything it does not know."""
+
+    def __init__(self, path: str, where: str, data: Any):
+        self.path, self.where = path, where
+        if not isinstance(data, dict):
+            self.fail(where, data, "a table")
+        self.data = dict(data)
+        self.seen: set[str] = set()
+
+    def fail(self, key: str, value: Any, allowed: str):
+        raise ScenarioError(f"{self.path}: key '{key}' = {value!r}: expected {allowed}")
+
+    def _key(self, key: str) -> str:
+        return f"{self.where}.{key}" if self.where else key
+
+    def get(self, key: str, kind: type | tuple, default: Any = ..., check: Callable[[Any], bool] | None = None,
+            allowed: str = "") -> Any:
+        self.seen.add(key)
+        if key not in self.data:
+            if default is ...:
+                raise ScenarioError(f"{self.path}: missing key '{self._key(key)}' ({allowed or _type_name(kind)})")
+            return default
+        value = self.data[key]
+        kinds = kind if isinstance(kind, tuple) else (kind,)
+        ok_type = any(_is(value, k) for k in kinds)
+        if not ok_type:
+            self.fail(self._key(key), value, allowed or _type_name(kind))
+        if float in kinds and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        if isinstance(value, float) and not math.isfinite(value):
+            self.fail(self._key(key), value, allowed or "a finite number")
+        if check is not None and not check(value):
+            self.fail(self._key(key), value, allowed)
+        return value
+
+    def vector(self, key: str, n: int, default: Any = ..., allowed: str = "") -> tuple[float, ...]:
+        v = self.get(key, list, default, allowed=allowed or f"a list of {n} numbers")
+        if v is default:
+            return tuple(default)
+        if len(v) != n or not all(_is(x, float) for x in v):
+            self.fail(self._key(key), v, allowed or f"a list of {n} numbers")
+        return tuple(float(x) for x in v)
+
+    def sub(self, key: str) -> "_Table":
+        self.seen.add(key)
+        return _Table(self.path, self._key(key), self.data.get(key, {}))
+
+    def done(self) -> None:
+        unknown = sorted(set(self.data) - self.seen)
+        if unknown:
+            raise ScenarioError(f"{self.path}: unknown key '{self._key(unknown[0])}'; allowed keys here: "
+                                f"{', '.join(sorted(self.seen))}")
+
+
+def _is(value: Any, kind: type) -> bool:
+    if kind is float:
+        return isinstance(value, (int, float)) and not isinstance(value, bool)
+    if kind is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    return isinstance(value, kind)
+
+
+def _type_name(kind) -> str:
+    kinds = kind if isinstance(kind, tuple) else (kind,)
+    names = {float: "a number", int: "an integer", str: "a string", bool: "true or false", list: "a list",
+             dict: "a table"}
+    return " or ".join(names.get(k, k.__name__) for k in kinds)
+
+
+def positive(v) -> bool:
+    return v > 0
+
+
+def in_range(lo: float, hi: float) -> Callable[[float], bool]:
+    return lambda v: lo <= v <= hi
+
+
+# --- parsing --------------------------------------------------------------------
+def load(path: str | Path) -> Scenario:
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ScenarioError(f"{path}: no such scenario file") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ScenarioError(f"{path}: not valid TOML: {e}") from None
+    return parse(data, str(path))
+
+
+def parse(data: dict, path: str = "<scenario>") -> Scenario:
+    from .backends.registry import _targets  # names only; engines are not imported
+
+    root = _Table(path, "", data)
+    head = root.sub("scenario")
+    name = head.get("name", str, check=lambda s: bool(s.strip()), allowed="a non-empty string")
+    description = head.get("description", str, "")
+    known = sorted(_targets())
+    backends = head.get("backends", list, ["mujoco"], allowed=f"a list of backend names from {known}")
+    for b in backends:
+        if b not in known:
+            head.fail("scenario.backends", b, f"one of {known}")
+    trials = head.get("trials", int, 1, check=lambda v: 1 <= v <= 100000, allowed="an integer from 1 to 100000")
+    seed = head.get("seed", int, 0, check=lambda v: v >= 0, allowed="an integer >= 0")
+    head.done()
+
+    phys = root.sub("physics")
+    timestep = phys.get("timestep", float, 0.002, check=in_range(1e-4, 0.01),
+                        allowed="a timestep from 0.0001 to 0.01 s")
+    phys.done()
+
+    g = root.sub("gait")
+    gait = GaitSettings(
+        step_hz=g.get("step_hz", float, 2.4, check=in_range(0.3, 5.0), allowed="a step frequency from 0.3 to 5 Hz"),
+        double_support=g.get("double_support", float, 0.2, check=in_range(0.0, 0.6),
+                             allowed="a fraction of the step from 0 to 0.6"),
+        lift=g.get("lift", float, 0.045, check=in_range(0.0, 0.15), allowed="a swing height from 0 to 0.15 m"),
+        foot_y=g.get("foot_y", float, 0.10, check=in_range(0.086, 0.2),
+                     allowed="a half stance width from 0.086 m (feet touching) to 0.2 m"))
+    g.done()
+
+    b = root.sub("ball")
+    ball = BallSettings(
+        radius=b.get("radius", float, 0.11, check=in_range(0.03, 0.3), allowed="a ball radius from 0.03 to 0.3 m"),
+        mass=b.get("mass", float, 0.43, check=in_range(0.05, 2.0), allowed="a ball mass from 0.05 to 2 kg"),
+        restitution=b.get("restitution", float, 0.6, check=lambda v: 0.0 < v < 1.0,
+                          allowed="a restitution strictly between 0 and 1"))
+    b.done()
+
+    t = root.sub("turf")
+    turf = TurfSettings(
+        rolling_deceleration=t.get("rolling_deceleration", float, 0.30, check=in_range(0.01, 5.0),
+                                   allowed="a rolling deceleration from 0.01 to 5 m/s^2"),
+        friction=t.get("friction", float, 0.8, check=in_range(0.05, 2.0), allowed="a friction from 0.05 to 2"))
+    t.done()
+
+    walks = []
+    root.seen.add("walk")
+    raw_walks = data.get("walk", [])
+    if not isinstance(raw_walks, list):
+        root.fail("walk", raw_walks, "an array of tables [[walk]]")
+    for i, w in enumerate(raw_walks):
+        tw = _Table(path, f"walk[{i}]", w)
+        wname = tw.get("name", str)
+        vel = tw.vector("velocity", 3, (0.0, 0.0, 0.0), allowed="[vx m/s, vy m/s, yaw rate rad/s]")
+        if abs(vel[0]) > 0.4 or abs(vel[1]) > 0.2 or abs(vel[2]) > 1.0:
+            tw.fail(f"walk[{i}].velocity", list(vel), "|vx| <= 0.4 m/s, |vy| <= 0.2 m/s, |yaw rate| <= 1 rad/s")
+        duration = tw.get("duration_s", float, None, check=in_range(0.5, 600.0), allowed="a duration from 0.5 to 600 s")
+        steps = tw.get("steps", int, None, check=in_range(1, 2000), allowed="a step count from 1 to 2000")
+        if (duration is None) == (steps is None):
+            tw.fail(f"walk[{i}]", w, "exactly one of 'duration_s' or 'steps'")
+        tw.done()
+        walks.append(Walk(wname, vel, duration, steps))
+
+    from . import kick_scenario  # kick approaches and placements (their own keys)
+    kicks, placements = kick_scenario.parse_kicks(root, data, path)
+    root.done()
+    if not walks and not kicks:
+        raise ScenarioError(f"{path}: the scenario has no [[walk]] and no [[kick]] entries: nothing to run")
+    names = [w.name for w in walks] + [k.name for k in kicks]
+    dup = {n for n in names if names.count(n) > 1}
+    if dup:
+        raise ScenarioError(f"{path}: duplicate case name {sorted(dup)[0]!r} in [[walk]]/[[kick]]: names must be unique")
+    return Scenario(path=path, name=name, description=description, backends=tuple(backends), trials=trials,
+                    seed=seed, timestep=timestep, gait=gait, ball=ball, turf=turf, walks=tuple(walks),
+                    kicks=tuple(kicks), placements=placements)
+
+
+MAX_OMEGA = NO_LOAD_SPEED

@@ -1,0 +1,136 @@
+"""Closed-loop simulation of one trial on one backend (numpy controller)."""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .core.controller import Controller, Obs
+from .core.gait import Plan
+from .core.servo import ServoParams, servo_params
+from .backends.base import Backend, Observation, ResetState
+
+FALL_HEIGHT = 0.5  # trunk origin below this: fallen
+FALL_TILT = math.radians(45.0)  # trunk tilted more than this: fallen
+DIVERGED_SPEED = 100.0  # m/s or rad/s: the simulation has blown up
+
+
+class SimulationDiverged(RuntimeError):
+    pass
+
+
+def trunk_tilt(quat: np.ndarray) -> float:
+    """Angle between the trunk's z axis and the vertical."""
+    w, x, y, z = quat
+    return math.acos(max(-1.0, min(1.0, 1.0 - 2.0 * (x * x + y * y))))
+
+
+def has_fallen(obs: Observation) -> bool:
+    return bool(obs.base_pos[2] < FALL_HEIGHT or trunk_tilt(obs.base_quat) > FALL_TILT)
+
+
+def check_finite(obs: Observation) -> None:
+    for name in ("joint_q", "joint_qd", "base_pos", "base_linvel", "ball_pos", "ball_vel"):
+        v = getattr(obs, name)
+        if not np.all(np.isfinite(v)):
+            raise SimulationDiverged(f"non-finite {name} at t={obs.t:.3f} s")
+    if np.abs(obs.joint_qd).max() > DIVERGED_SPEED or np.abs(obs.base_linvel).max() > DIVERGED_SPEED:
+        raise SimulationDiverged(f"exploding velocities at t={obs.t:.3f} s")
+
+
+@dataclass
+class Recording:
+    """Per-tick arrays of a closed-loop run (for plots and tests)."""
+
+    t: list = field(default_factory=list)
+    base_pos: list = field(default_factory=list)
+    base_quat: list = field(default_factory=list)
+    gyro: list = field(default_factory=list)
+    joint_q: list = field(default_factory=list)
+    joint_qd: list = field(default_factory=list)
+    q_ref: list = field(default_factory=list)
+    ball_pos: list = field(default_factory=list)
+    ball_vel: list = field(default_factory=list)
+    zmp_ref: list = field(default_factory=list)
+    zmp_model: list = field(default_factory=list)
+    feet_ref: list = field(default_factory=list)
+    contact: list = field(default_factory=list)
+
+    def append(self, obs: Observation, q_ref, info) -> None:
+        self.t.append(obs.t)
+        self.base_pos.append(obs.base_pos)
+        self.base_quat.append(obs.base_quat)
+        self.gyro.append(obs.gyro)
+        self.joint_q.append(obs.joint_q)
+        self.joint_qd.append(obs.joint_qd)
+        self.q_ref.append(np.asarray(q_ref))
+        self.ball_pos.append(obs.ball_pos)
+        self.ball_vel.append(obs.ball_vel)
+        self.zmp_ref.append(np.asarray(info["zmp_ref"]))
+        self.zmp_model.append(np.asarray(info["zmp_model"]))
+        self.feet_ref.append(np.asarray(info["feet"]))
+        self.contact.append(obs.foot_contact)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {k: np.asarray(v) for k, v in self.__dict__.items()}
+
+
+@dataclass
+class SimResult:
+    sim_time: float
+    wall_time: float
+    fell: bool
+    fall_time: float | None
+    error: str | None
+    final: Observation | None
+    start: Observation | None
+    recording: Recording | None
+
+    @property
+    def real_time_factor(self) -> float:
+        return self.sim_time / self.wall_time if self.wall_time > 0 else float("nan")
+
+
+def initial_state(controller: Controller, plan: Plan, ball_pos) -> ResetState:
+    return ResetState(base_pos=controller.initial_trunk_pose(plan), base_quat=np.array([1.0, 0.0, 0.0, 0.0]),
+                      joint_q=controller.standing_pose(), ball_pos=np.asarray(ball_pos, float))
+
+
+def simulate(backend: Backend, controller: Controller, plan: Plan, duration: float,
+             ball_pos=(3.0, 0.0, 0.11), servo: ServoParams | None = None, record: bool = False,
+             stop_on_fall: bool = True, on_tick=None) -> SimResult:
+    """Walk `plan` for `duration` s of simulated time. A fall ends the run (when
+    `stop_on_fall`); a diverging simulation is reported in `error`, never raised.
+    `on_tick(obs, info)` may return True to stop early."""
+    servo = servo or servo_params(controller.robot)
+    backend.reset(initial_state(controller, plan, ball_pos))
+    decimation = max(1, int(round(controller.config.dt / backend.timestep)))
+    n_ticks = int(round(duration / controller.config.dt))
+    state = controller.init_state(np, plan)
+    rec = Recording() if record else None
+    fell, fall_time, error = False, None, None
+    obs = start = backend.observe()
+    t_wall = time.perf_counter()
+    try:
+        for _ in range(n_ticks):
+            state, q_ref, info = controller.step(np, plan, state, Obs(obs.base_quat, obs.gyro))
+            if rec is not None:
+                rec.append(obs, q_ref, info)
+            backend.run_servo(q_ref, servo, decimation)
+            obs = backend.observe()
+            check_finite(obs)
+            if not fell and has_fallen(obs):
+                fell, fall_time = True, obs.t
+                if stop_on_fall:
+                    break
+            if on_tick is not None and on_tick(obs, info):
+                break
+    except SimulationDiverged as e:
+        error = f"diverged: {e}"
+    except Exception as e:  # an engine error is recorded, never crashes a run
+        error = f"{type(e).__name__}: {e}"
+    wall = time.perf_counter() - t_wall
+    return SimResult(sim_time=obs.t, wall_time=wall, fell=fell, fall_time=fall_time, error=error,
+                     final=obs, start=start, recording=rec)
