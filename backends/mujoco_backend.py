@@ -6,6 +6,7 @@ import numpy as np
 from ..core.mjcf import scene_mjcf
 from ..core.robot import JOINT_NAMES, Scene
 from ..core.servo import ServoParams, servo_torque
+from ..core.turf import CONTACT_SLACK
 from .base import Backend, Observation, ResetState
 
 
@@ -81,15 +82,23 @@ class MujocoBackend(Backend):
         self._mj.mj_step(self.model, d)
 
     def run_servo(self, q_ref: np.ndarray, servo: ServoParams, n_steps: int) -> None:
-        # Same computation as Backend.run_servo, on views of MuJoCo's arrays.
+        # Same computation as Backend.run_servo (core.servo.servo_torque), on views
+        # of MuJoCo's arrays; the turf wrench is skipped while the ball is at rest
+        # or in the air, where it is exactly zero.
         kp, kd, stall, no_load = servo.as_tuple()
         m, d, mj_step = self.model, self.data, self._mj.mj_step
         qs, ds = self._q, self._d
+        bz, bv = self._ball_q + 2, slice(self._ball_d, self._ball_d + 6)
+        touch = self.scene.ball.radius + CONTACT_SLACK
+        xfrc = d.xfrc_applied[self._ball_body]
         for _ in range(n_steps):
             d.qfrc_applied[ds] = servo_torque(np, q_ref, d.qpos[qs], d.qvel[ds], kp, kd, stall, no_load)
-            f, t = self.turf_wrench()
-            d.xfrc_applied[self._ball_body, :3] = f
-            d.xfrc_applied[self._ball_body, 3:] = t
+            if d.qpos[bz] <= touch and np.abs(d.qvel[bv]).max() > 1e-9:
+                f, t = self.turf_wrench()
+                xfrc[:3] = f
+                xfrc[3:] = t
+            elif xfrc.any():
+                xfrc[:] = 0.0
             mj_step(m, d)
 
     def observe(self) -> Observation:

@@ -46,7 +46,7 @@ class GaitConfig:
     double_support: float = 0.2  # fraction of a nominal step
     foot_y: float = 0.10  # foot centres at y = +-foot_y (feet 0.17 m wide: 3 cm gap)
     lift: float = 0.045  # swing height, m
-    stand_time: float = 0.6  # standing before the first step, s
+    stand_time: float = 1.6  # standing before the first step, s (>= the preview horizon, so the CoM starts at rest)
     settle_time: float = 2.0  # standing after the last step, s
 
     @property
@@ -181,7 +181,9 @@ class PreviewGains(NamedTuple):
     Gd: np.ndarray  # (H,) gains on the future ZMP reference
 
 
-def preview_gains(dt: float, z_c: float, horizon: float = 1.6, q: float = 1.0, r: float = 1e-6) -> PreviewGains:
+def preview_gains(dt: float, z_c: float, horizon: float = 1.6, q: float = 1.0, r: float = 1e-7) -> PreviewGains:
+    """Gains for control period dt. R = 1e-7 (rather than the 1e-6 usual at 5 ms)
+    keeps the model ZMP within 5 mm of the plan at our 10 ms period."""
     from scipy.linalg import solve_discrete_are
 
     A = np.array([[1.0, dt, dt * dt / 2], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])

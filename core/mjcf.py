@@ -22,7 +22,8 @@ def _attrs(**kw) -> str:
 
 def _geom_xml(g: Geom, friction: float) -> str:
     bits = ROBOT_BITS if g.contact else dict(contype=0, conaffinity=0)
-    common = dict(name=g.name, friction=f"{friction} 0 0", group=1 if g.contact else 2, **bits)
+    rgba = "0.95 0.55 0.15 1" if "foot" in g.name else ("0.25 0.35 0.6 1" if g.contact else "0.7 0.7 0.75 1")
+    common = dict(name=g.name, friction=f"{friction} 0 0", group=1 if g.contact else 2, rgba=rgba, **bits)
     if g.kind == "box":
         return f"<geom {_attrs(type='box', size=_f(g.size), pos=_f(g.pos), **common)}/>"
     if g.kind == "capsule":
@@ -32,11 +33,14 @@ def _geom_xml(g: Geom, friction: float) -> str:
     raise ValueError(f"unknown geom kind {g.kind!r} for {g.name}")
 
 
-def _body_xml(robot: Robot, link: Link, friction: float, indent: str) -> str:
-    lines = [f"{indent}<body {_attrs(name=link.name, pos=_f(link.pos))}>"]
+def _body_xml(robot: Robot, link: Link, friction: float, indent: str, fixed_base: bool = False,
+              base_height: float = 0.0) -> str:
+    pos = (0.0, 0.0, base_height) if link.parent is None and fixed_base else link.pos
+    lines = [f"{indent}<body {_attrs(name=link.name, pos=_f(pos))}>"]
     inner = indent + "  "
     if link.joint is None:
-        lines.append(f"{inner}<freejoint name='root'/>")
+        if not fixed_base:
+            lines.append(f"{inner}<freejoint name='root'/>")
         lines.append(f"{inner}<site name='imu' pos='0 0 0.15'/>")
     else:
         j = link.joint
@@ -61,7 +65,10 @@ def ball_solref(scene: Scene) -> tuple[float, float]:
 
 
 def scene_mjcf(scene: Scene, solref_override: tuple[float, float] | None = None,
-               solver: str = "Newton", iterations: int = 50, integrator: str = "implicitfast") -> str:
+               solver: str = "Newton", iterations: int = 50, integrator: str = "implicitfast",
+               fixed_base: bool = False, base_height: float = 1.2) -> str:
+    """The whole scene. `fixed_base` welds the trunk in the air at `base_height`
+    (for joint-level tests)."""
     robot = scene.robot
     ball = scene.ball
     root = robot.links[0]
@@ -74,15 +81,17 @@ def scene_mjcf(scene: Scene, solref_override: tuple[float, float] | None = None,
   <compiler angle="radian" autolimits="true"/>
   <option timestep={quoteattr(f'{scene.timestep:.9g}')} gravity="0 0 -9.81" integrator={quoteattr(integrator)}
           solver={quoteattr(solver)} iterations={quoteattr(str(iterations))} cone="pyramidal"/>
-  <visual><global offwidth="1280" offheight="720"/></visual>
+  <visual><global offwidth="1280" offheight="720"/><quality shadowsize="4096"/>
+    <headlight ambient="0.35 0.35 0.35" diffuse="0.5 0.5 0.5"/></visual>
   <asset>
-    <texture name="grid" type="2d" builtin="checker" rgb1="0.20 0.45 0.20" rgb2="0.18 0.40 0.18" width="512" height="512"/>
+    <texture name="grid" type="2d" builtin="checker" rgb1="0.24 0.52 0.24" rgb2="0.20 0.45 0.20" width="512" height="512"/>
+    <texture name="sky" type="skybox" builtin="gradient" rgb1="0.6 0.75 0.9" rgb2="0.95 0.95 1" width="256" height="256"/>
     <material name="turf" texture="grid" texrepeat="20 20" texuniform="true"/>
   </asset>
   <worldbody>
-    <light pos="0 0 6" dir="0 0 -1" directional="true"/>
+    <light pos="2 -2 6" dir="-0.3 0.3 -1" directional="true" castshadow="false"/>
     <geom {_attrs(name='floor', type='plane', size='60 60 0.1', material='turf', friction=f'{scene.foot_friction} 0 0', **FLOOR_BITS)}/>
-{_body_xml(robot, root, scene.foot_friction, '    ')}
+{_body_xml(robot, root, scene.foot_friction, '    ', fixed_base, base_height)}
     <body name="ball" pos="1 0 {ball.radius:.9g}">
       <freejoint name="ball_root"/>
       <inertial pos="0 0 0" {_attrs(mass=f'{ball.mass:.9g}', diaginertia=_f((bi, bi, bi)))}/>

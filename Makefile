@@ -1,0 +1,36 @@
+# kickbench: `make run` runs the default job on MuJoCo, `make test` the test suite.
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+PIP := $(PY) -m pip
+DEFAULT_SCENARIO ?= walk
+JOBS ?= $(shell nproc 2>/dev/null || echo 2)
+
+.PHONY: run test test-all install install-all clean
+
+$(PY):
+	$(PYTHON) -m venv $(VENV)
+	$(PIP) install --quiet --upgrade pip
+
+$(VENV)/.installed-mujoco: pyproject.toml | $(PY)
+	$(PIP) install --quiet -e '.[mujoco,test]'
+	touch $@
+
+$(VENV)/.installed-all: pyproject.toml | $(PY)
+	$(PIP) install --quiet -e '.[all,test]'
+	touch $@ $(VENV)/.installed-mujoco
+
+install: $(VENV)/.installed-mujoco
+install-all: $(VENV)/.installed-all
+
+run: install
+	$(VENV)/bin/kickbench run scenarios/$(DEFAULT_SCENARIO).toml --backend mujoco --jobs $(JOBS) --out results/$(DEFAULT_SCENARIO)
+
+test: install
+	MUJOCO_GL=egl $(PY) -m pytest -q -p no:cacheprovider
+
+test-all: install-all
+	MUJOCO_GL=egl $(PY) -m pytest -q -p no:cacheprovider
+
+clean:
+	rm -rf $(VENV) results/*/ .pytest_cache

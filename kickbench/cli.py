@@ -1,0 +1,106 @@
+"""kickbench command line: run scenarios, list backends and scenarios, write reports."""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from . import tables
+from .scenario import ScenarioError, load
+
+SCENARIO_DIR = Path(__file__).resolve().parents[1] / "scenarios"
+
+
+def _resolve(path: str) -> Path:
+    p = Path(path)
+    if p.exists() or p.suffix:
+        return p
+    return SCENARIO_DIR / f"{path}.toml"
+
+
+def cmd_run(args) -> int:
+    from .backends.registry import BackendUnavailable, backend_info
+    from .runner import run
+
+    try:
+        sc = load(_resolve(args.scenario))
+    except ScenarioError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    backends = args.backend or list(sc.backends)
+    for b in backends:
+        try:
+            info = backend_info(b)
+        except BackendUnavailable as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+        if not info.available:
+            print(f"error: backend {b!r} is unavailable: {info.version}", file=sys.stderr)
+            return 2
+    trials = args.trials or sc.trials
+    out = Path(args.out) if args.out else None
+    rows = run(sc, backends, trials, args.jobs, out, progress=not args.quiet)
+    print(tables.summary(sc, rows))
+    if out is not None:
+        print(f"\nrows: {out / 'trials.csv'}  run info: {out / 'run.json'}")
+    return 0 if all(r.ok for r in rows) else 1
+
+
+def cmd_backends(args) -> int:
+    from .backends.registry import list_backends
+    print(f"{'backend':10s} {'state':12s} {'extra':10s} version / reason")
+    for info in list_backends():
+        state = "available" if info.available else "unavailable"
+        print(f"{info.name:10s} {state:12s} {info.extra:10s} {info.version}")
+    return 0
+
+
+def cmd_scenarios(args) -> int:
+    for p in sorted(SCENARIO_DIR.glob("*.toml")):
+        try:
+            sc = load(p)
+            print(f"{p.stem:24s} {sc.description}")
+        except ScenarioError as e:
+            print(f"{p.stem:24s} INVALID: {e}")
+    return 0
+
+
+def cmd_report(args) -> int:
+    from .report import write_report
+    try:
+        path = write_report(Path(args.dir))
+    except (FileNotFoundError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(f"wrote {path}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    from .runner import default_jobs
+
+    ap = argparse.ArgumentParser(prog="kickbench", description=__doc__)
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("run", help="run a scenario's benchmark matrix")
+    r.add_argument("scenario", help="scenario file, or the name of a shipped scenario")
+    r.add_argument("--backend", action="append", help="backend name (repeatable); default: the scenario's")
+    r.add_argument("--trials", type=int, help="trials per cell (overrides the scenario)")
+    r.add_argument("--jobs", type=int, default=default_jobs(), help="parallel processes (default: all cores)")
+    r.add_argument("--out", help="directory for trials.csv and run.json (resumable)")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.set_defaults(func=cmd_run)
+    sub.add_parser("backends", help="list backends, their state and engine version").set_defaults(func=cmd_backends)
+    sub.add_parser("scenarios", help="list the shipped scenarios").set_defaults(func=cmd_scenarios)
+    rep = sub.add_parser("report", help="write DIR/report.md and plots from DIR/trials.csv")
+    rep.add_argument("dir")
+    rep.set_defaults(func=cmd_report)
+    args = ap.parse_args(argv)
+    if getattr(args, "trials", None) is not None and args.trials < 1:
+        ap.error("--trials must be >= 1")
+    if getattr(args, "jobs", 1) < 1:
+        ap.error("--jobs must be >= 1")
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,149 @@
+"""The benchmark matrix runner: every cell (backend x case x placement x trial),
+parallel processes, one row appended per finished trial, resumable."""
+from __future__ import annotations
+
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from .results import TrialRow, append_row, git_commit, host_info, read_rows, write_run_json
+from .scenario import Scenario
+
+
+@dataclass(frozen=True)
+class Cell:
+    backend: str
+    case: str
+    placement: int
+    trial: int
+
+    def key(self) -> tuple:
+        return (self.backend, self.case, self.placement, self.trial)
+
+
+def trial_seed(sc: Scenario, case_index: int, placement: int, trial: int) -> int:
+    """The trial's randomization depends on the scenario, case, placement and
+    trial only, never on the backend: trial i is the same experiment everywhere."""
+    import numpy as np
+    return int(np.random.SeedSequence([sc.seed, case_index, placement, trial]).generate_state(1)[0])
+
+
+def cells_for(sc: Scenario, backends: list[str], trials: int) -> list[Cell]:
+    cells = []
+    n_place = 1 if sc.placements is None else sc.placements.count
+    for b in backends:
+        for w in sc.walks:
+            cells += [Cell(b, w.name, 0, t) for t in range(trials)]
+        for k in sc.kicks:
+            cells += [Cell(b, k.name, p, t) for p in range(n_place) for t in range(trials)]
+    return cells
+
+
+_BACKENDS: dict = {}
+
+
+def _backend(name: str, sc: Scenario):
+    from .backends.registry import get_backend
+    from .trials import scene_for
+    key = (name, sc.timestep, sc.ball, sc.turf)
+    if key not in _BACKENDS:
+        be = get_backend(name)
+        be.build(scene_for(sc))
+        _BACKENDS[key] = be
+    return _BACKENDS[key]
+
+
+def run_cell(sc: Scenario, cell: Cell) -> TrialRow:
+    """Run one cell in this process. Any failure becomes a row with its error."""
+    from .results import NAN
+    from .trials import run_walk
+    names = [w.name for w in sc.walks] + [k.name for k in sc.kicks]
+    case_index = names.index(cell.case)
+    seed = trial_seed(sc, case_index, cell.placement, cell.trial)
+    t0 = time.perf_counter()
+    try:
+        be = _backend(cell.backend, sc)
+        walk = next((w for w in sc.walks if w.name == cell.case), None)
+        if walk is not None:
+            return run_walk(be, sc, walk, cell.trial, seed)
+        from .kick_trial import run_kick
+        kick = next(k for k in sc.kicks if k.name == cell.case)
+        return run_kick(be, sc, kick, cell.placement, cell.trial, seed)
+    except Exception as e:  # recorded, the run goes on
+        approach = "walk" if any(w.name == cell.case for w in sc.walks) else \
+            next(k.approach for k in sc.kicks if k.name == cell.case)
+        return TrialRow(scenario=sc.name, backend=cell.backend, case=cell.case, approach=approach,
+                        placement=cell.placement, trial=cell.trial, seed=seed, ok=False,
+                        error=f"{type(e).__name__}: {e}", fell=False, fall_time_s=NAN, sim_time_s=0.0,
+                        wall_time_s=time.perf_counter() - t0, real_time_factor=NAN, walked_s=0.0,
+                        distance_travelled_m=NAN)
+
+
+def _worker(args):
+    sc, cell = args
+    return run_cell(sc, cell)
+
+
+def engine_versions(backends: list[str]) -> dict[str, str]:
+    from .backends.registry import backend_info
+    out = {}
+    for b in backends:
+        info = backend_info(b)
+        out[b] = info.version if info.available else f"unavailable: {info.version}"
+    return out
+
+
+def run(sc: Scenario, backends: list[str], trials: int, jobs: int, out_dir: Path | None,
+        progress: bool = True) -> list[TrialRow]:
+    """Run the matrix. With `out_dir`, rows already in trials.csv are skipped
+    (resume) and every new row is appended the moment its trial ends."""
+    from tqdm import tqdm
+
+    cells = cells_for(sc, backends, trials)
+    done: dict[tuple, TrialRow] = {}
+    csv_path = None
+    if out_dir is not None:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        csv_path = out_dir / "trials.csv"
+        for r in read_rows(csv_path):
+            if r.scenario == sc.name:
+                done[r.key()] = r
+    todo = [c for c in cells if c.key() not in done]
+    started = time.time()
+    meta = dict(scenario=asdict(sc), backends=backends, trials=trials, jobs=jobs, commit=git_commit(),
+                engines=engine_versions(backends), host=host_info(), started=started, cells=len(cells),
+                resumed=len(cells) - len(todo))
+    if out_dir is not None:
+        write_run_json(out_dir / "run.json", dict(meta, status="running"))
+    rows = dict(done)
+    bar = tqdm(total=len(cells), initial=len(cells) - len(todo), unit="trial", disable=not progress,
+               dynamic_ncols=True, desc=sc.name)
+
+    def finish(row: TrialRow):
+        rows[row.key()] = row
+        if csv_path is not None:
+            append_row(csv_path, row)
+        bar.update(1)
+
+    jobs = max(1, min(jobs, len(todo))) if todo else 1
+    try:
+        if jobs == 1:
+            for c in todo:
+                finish(run_cell(sc, c))
+        else:
+            with ProcessPoolExecutor(max_workers=jobs) as pool:
+                futures = [pool.submit(_worker, (sc, c)) for c in todo]
+                for f in as_completed(futures):
+                    finish(f.result())
+    finally:
+        bar.close()
+        if out_dir is not None:
+            write_run_json(out_dir / "run.json", dict(meta, status="complete" if len(rows) == len(cells) else "interrupted",
+                                                      wall_time_s=time.time() - started, rows=len(rows)))
+    return [rows[c.key()] for c in cells if c.key() in rows]
+
+
+def default_jobs() -> int:
+    return os.cpu_count() or 1

@@ -1,0 +1,55 @@
+"""The shared servo model: saturation, the torque-speed envelope, and a real
+joint's step response in MuJoCo under it."""
+import numpy as np
+import pytest
+
+from kickbench.core.robot import NO_LOAD_SPEED, STALL_TORQUE, Scene, JOINT_NAMES
+from kickbench.core.servo import servo_params, servo_torque, torque_limits
+
+
+def test_torque_saturates_at_stall_and_vanishes_at_no_load_speed():
+    big_error = servo_torque(np, np.array([10.0]), np.zeros(1), np.zeros(1), np.array([100.0]), np.array([1.0]),
+                             np.array([STALL_TORQUE]), np.array([NO_LOAD_SPEED]))
+    assert big_error[0] == pytest.approx(STALL_TORQUE)
+    lo, hi = torque_limits(np, np.array([NO_LOAD_SPEED / 2, NO_LOAD_SPEED, 2 * NO_LOAD_SPEED, -NO_LOAD_SPEED / 2]),
+                           STALL_TORQUE, NO_LOAD_SPEED)
+    assert hi == pytest.approx([STALL_TORQUE / 2, 0.0, 0.0, STALL_TORQUE])
+    assert lo == pytest.approx([-STALL_TORQUE, -STALL_TORQUE, -STALL_TORQUE, -STALL_TORQUE / 2])
+    # Braking (torque against the motion) keeps the full stall torque.
+    brake = servo_torque(np, np.array([-10.0]), np.zeros(1), np.array([NO_LOAD_SPEED]), np.array([100.0]),
+                         np.array([1.0]), np.array([STALL_TORQUE]), np.array([NO_LOAD_SPEED]))
+    assert brake[0] == pytest.approx(-STALL_TORQUE)
+
+
+def test_double_servo_joints_get_double_torque():
+    sp = servo_params()
+    knee = JOINT_NAMES.index("l_knee_pitch")
+    yaw = JOINT_NAMES.index("l_hip_yaw")
+    assert sp.stall[knee] == pytest.approx(2 * STALL_TORQUE)
+    assert sp.stall[yaw] == pytest.approx(STALL_TORQUE)
+
+
+def test_knee_step_response_in_mujoco():
+    mujoco = pytest.importorskip("mujoco")
+    from kickbench.core.mjcf import scene_mjcf
+    m = mujoco.MjModel.from_xml_string(scene_mjcf(Scene(), fixed_base=True))
+    d = mujoco.MjData(m)
+    sp = servo_params()
+    dof = np.array([m.jnt_dofadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)] for n in JOINT_NAMES])
+    qadr = np.array([m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)] for n in JOINT_NAMES])
+    k = JOINT_NAMES.index("l_knee_pitch")
+    q_ref = np.zeros(20)
+    q_ref[k] = 1.2
+    taus, speeds, qs = [], [], []
+    for _ in range(int(1.0 / m.opt.timestep)):
+        tau = servo_torque(np, q_ref, d.qpos[qadr], d.qvel[dof], *sp.as_tuple())
+        d.qfrc_applied[dof] = tau
+        mujoco.mj_step(m, d)
+        taus.append(tau[k]); speeds.append(d.qvel[dof[k]]); qs.append(d.qpos[qadr[k]])
+    taus, speeds, qs = map(np.asarray, (taus, speeds, qs))
+    assert taus[0] == pytest.approx(sp.stall[k])  # starts saturated
+    assert speeds.max() <= NO_LOAD_SPEED + 1e-6  # never beyond the no-load speed
+    assert speeds.max() > 0.8 * NO_LOAD_SPEED  # but gets close on a long move
+    t_90 = np.argmax(qs >= 0.9 * 1.2) * m.opt.timestep
+    assert 1.08 / NO_LOAD_SPEED < t_90 < 0.6  # speed-limited, yet fast
+    assert qs[-1] == pytest.approx(1.2, abs=0.02)  # settles (gravity on the shank is small)
