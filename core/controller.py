@@ -134,21 +134,21 @@ class Controller:
         dt = cfg.dt
         t = state.t
         horizon = g.Gd.shape[0]
-        future = t + dt * xp.arange(1, horizon + 1)
-        z_now = zmp_reference(xp, plan, t[None])[0]
-        z_fut = zmp_reference(xp, plan, future)
+        z_all = zmp_reference(xp, plan, t + dt * xp.arange(0, horizon + 1))
+        z_now, z_fut = z_all[0], z_all[1:]
         cx, ex, px = preview_update(xp, g, state.com[0], state.esum[0], z_now[0], z_fut[:, 0])
         cy, ey, py = preview_update(xp, g, state.com[1], state.esum[1], z_now[1], z_fut[:, 1])
         t_next = t + dt
 
-        feet = foot_poses(xp, plan, t_next)  # (2, 4)
+        phase = swing_phase(xp, plan, t_next)
+        feet = foot_poses(xp, plan, t_next, phase)  # (2, 4)
         yaw = xp.arctan2(xp.sin(feet[0, 3]) + xp.sin(feet[1, 3]), xp.cos(feet[0, 3]) + xp.cos(feet[1, 3]))
         r_trunk = rot_z(xp, yaw) @ rot_y(xp, xp.asarray(cfg.lean) + 0.0 * yaw)
         off = r_trunk @ xp.asarray(self.com_offset)
-        trunk = xp.stack([cx[0] - off[0], cy[0] - off[1], 0.0 * cx[0] + cfg.hip_height + HIP_DROP])
+        trunk = xp.asarray([cx[0] - off[0], cy[0] - off[1], 0.0 * cx[0] + cfg.hip_height + HIP_DROP])
 
         # Kick offsets on the swing foot (sagittal, along the foot's heading).
-        k, tau, _ = swing_phase(xp, plan, t_next)
+        k, tau, _ = phase
         dx, dz, dknee = kicks.swing_offset(xp, plan.kick_kind[k], plan.kick_param[k], tau)
         swing_left = plan.swing[k] == 0
         swing_right = plan.swing[k] == 1
@@ -165,8 +165,8 @@ class Controller:
             fyaw = f[3]
             ddx = xp.where(is_swing, dx, 0.0)
             ddz = xp.where(is_swing, dz, 0.0)
-            heading = xp.stack([xp.cos(fyaw), xp.sin(fyaw), 0.0 * fyaw])
-            centre = xp.stack([f[0], f[1], f[2] + ANKLE_TO_SOLE]) + heading * ddx + xp.asarray([0.0, 0.0, 1.0]) * ddz
+            heading = xp.asarray([xp.cos(fyaw), xp.sin(fyaw), 0.0 * fyaw])
+            centre = xp.asarray([f[0] + heading[0] * ddx, f[1] + heading[1] * ddx, f[2] + ANKLE_TO_SOLE + ddz])
             ankle_w = centre - heading * FOOT_X_OFFSET
             r_foot_w = rot_z(xp, fyaw)
             ankle_rel = r_trunk.T @ (ankle_w - trunk) - xp.asarray(hip_point(side))
@@ -176,7 +176,7 @@ class Controller:
                                    fb.hip_roll * e_roll + fb.hip_roll_rate * obs.gyro[0])
             hip_pitch_fb = xp.where(is_swing, -fb.swing_level * e_pitch,
                                     fb.hip_pitch * e_pitch + fb.hip_pitch_rate * obs.gyro[1])
-            ql = ql + xp.stack([0.0 * e_pitch, hip_roll_fb, hip_pitch_fb,
+            ql = ql + xp.asarray([0.0 * e_pitch, hip_roll_fb, hip_pitch_fb,
                                 xp.where(is_swing, dknee, 0.0),
                                 fb.ankle_pitch * e_pitch + fb.ankle_pitch_rate * obs.gyro[1],
                                 fb.ankle_roll * e_roll + fb.ankle_roll_rate * obs.gyro[0]])

@@ -134,13 +134,13 @@ def plan_end_time(plan: Plan) -> float:
 
 # --- Per-tick evaluation (xp) ---------------------------------------------------
 def step_index(xp, plan: Plan, t):
-    return xp.clip(xp.sum(plan.t0 <= t) - 1, 0, plan.t0.shape[0] - 1)
+    return xp.clip(xp.searchsorted(plan.t0, t, side="right") - 1, 0, plan.t0.shape[0] - 1)
 
 
 def zmp_reference(xp, plan: Plan, ts):
     """ZMP reference (len(ts), 2) at times ts: linear shift during double
     support, then the support foot's centre."""
-    k = xp.clip(xp.sum(plan.t0[None, :] <= ts[:, None], axis=1) - 1, 0, plan.t0.shape[0] - 1)
+    k = step_index(xp, plan, ts)
     a = xp.clip((ts - plan.t0[k]) / xp.maximum(plan.ds[k], 1e-6), 0.0, 1.0)
     return plan.zmp_from[k] + (plan.zmp_to[k] - plan.zmp_from[k]) * a[:, None]
 
@@ -157,15 +157,16 @@ def swing_phase(xp, plan: Plan, t):
     return k, tau, xp.clip((tau - plan.ds[k]) / ss, 0.0, 1.0)
 
 
-def foot_poses(xp, plan: Plan, t):
+def foot_poses(xp, plan: Plan, t, phase=None):
     """Planned foot centres (2, 4) = (x, y, z, yaw) at time t, for [left, right].
-    The swing foot moves with a quintic smoothstep and lifts on a raised cosine."""
-    k, _, s = swing_phase(xp, plan, t)
+    The swing foot moves with a quintic smoothstep and lifts on a raised cosine.
+    `phase` is swing_phase(xp, plan, t) when the caller already has it."""
+    k, _, s = swing_phase(xp, plan, t) if phase is None else phase
     f0, f1 = plan.foot_from[k], plan.foot_to[k]
     h = smoothstep5(s)
     xy_yaw = f0 + (f1 - f0) * h
     z = plan.lift[k] * 0.5 * (1.0 - xp.cos(2.0 * np.pi * s))
-    is_swing = xp.stack([plan.swing[k] == LEFT, plan.swing[k] == RIGHT])
+    is_swing = xp.asarray([plan.swing[k] == LEFT, plan.swing[k] == RIGHT])
     moving = xp.concatenate([xy_yaw[:, :2], z * xp.ones((2, 1)), xy_yaw[:, 2:]], axis=1)
     still = xp.concatenate([f1[:, :2], xp.zeros((2, 1)), f1[:, 2:]], axis=1)
     return xp.where(is_swing[:, None], moving, still)

@@ -70,7 +70,7 @@ def leg_ik(xp, ankle, r_foot, thigh: float = THIGH, shank: float = SHANK):
     cz, sz = xp.cos(hip_yaw), xp.sin(hip_yaw)
     hip_roll = xp.arctan2(rr[2, 1], -rr[0, 1] * sz + rr[1, 1] * cz)
     hip_pitch = xp.arctan2(-rr[2, 0], rr[2, 2])
-    q = xp.stack([hip_yaw, hip_roll, hip_pitch, knee, ankle_pitch, ankle_roll])
+    q = xp.asarray([hip_yaw, hip_roll, hip_pitch, knee, ankle_pitch, ankle_roll])
     return q, c <= reach * (1.0 + 1e-9)
 
 
