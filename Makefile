@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 PIP := $(PY) -m pip
-DEFAULT_SCENARIO ?= walk
+DEFAULT_SCENARIO ?= paper_table1
 JOBS ?= $(shell nproc 2>/dev/null || echo 2)
 
 .PHONY: run test test-all install install-all clean
@@ -23,8 +23,13 @@ $(VENV)/.installed-all: pyproject.toml | $(PY)
 install: $(VENV)/.installed-mujoco
 install-all: $(VENV)/.installed-all
 
+# The default job: the paper's Table I on MuJoCo, its report regenerated into reports/.
 run: install
+	rm -rf results/$(DEFAULT_SCENARIO)
 	$(VENV)/bin/kickbench run scenarios/$(DEFAULT_SCENARIO).toml --backend mujoco --jobs $(JOBS) --out results/$(DEFAULT_SCENARIO)
+	MUJOCO_GL=egl $(PY) tools/plot_kick.py --scenario scenarios/$(DEFAULT_SCENARIO).toml --out results/$(DEFAULT_SCENARIO)
+	$(VENV)/bin/kickbench report results/$(DEFAULT_SCENARIO)
+	rm -rf reports/$(DEFAULT_SCENARIO) && cp -r results/$(DEFAULT_SCENARIO) reports/$(DEFAULT_SCENARIO)
 
 test: install
 	MUJOCO_GL=egl $(PY) -m pytest -q -p no:cacheprovider

@@ -66,6 +66,11 @@ class Backend(ABC):
         """Put the robot and ball in `state`, at rest unless velocities are given; t = 0."""
 
     @abstractmethod
+    def place_ball(self, pos: np.ndarray, vel: np.ndarray | None = None) -> None:
+        """Put the ball at `pos` (world), not spinning, with velocity `vel` (default
+        at rest), leaving the robot's state untouched."""
+
+    @abstractmethod
     def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
         """(q, qd) of the joints, canonical order."""
 

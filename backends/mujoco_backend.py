@@ -17,6 +17,18 @@ def _quat_to_mat(q: np.ndarray) -> np.ndarray:
                      [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
 
 
+FIDELITY: dict[str, str] = {
+    "armature": "native: dof_armature, 0.015 kg m^2 per servo",
+    "joint damping": "native, integrated implicitly",
+    "joint friction loss": "native frictionloss constraint",
+    "joint limits": "native soft limit constraints",
+    "restitution": "no coefficient: an under-damped soft contact solref = (0.01 s, dampratio from e), about 0.59 for e = 0.6 in a 1 m drop",
+    "friction combination": "explicit ball <pair>s (turf friction); robot-floor uses the geoms' friction",
+    "rolling friction": "off (condim 3); rolling resistance is the core turf model's force and torque",
+    "contact model": "soft, pyramidal cone, Newton solver, 50 iterations",
+}
+
+
 class MujocoBackend(Backend):
     name = "mujoco"
     extra = "mujoco"
@@ -64,6 +76,15 @@ class MujocoBackend(Backend):
             d.qvel[self._root_d:self._root_d + 3] = state.base_linvel
         mj.mj_forward(m, d)
 
+    def place_ball(self, pos, vel=None) -> None:
+        d = self.data
+        d.qpos[self._ball_q:self._ball_q + 3] = pos
+        d.qpos[self._ball_q + 3:self._ball_q + 7] = (1.0, 0.0, 0.0, 0.0)
+        d.qvel[self._ball_d:self._ball_d + 6] = 0.0
+        if vel is not None:
+            d.qvel[self._ball_d:self._ball_d + 3] = vel
+        self._mj.mj_forward(self.model, d)
+
     def joint_state(self):
         return self.data.qpos[self._q].copy(), self.data.qvel[self._d].copy()
 
@@ -100,6 +121,14 @@ class MujocoBackend(Backend):
             elif xfrc.any():
                 xfrc[:] = 0.0
             mj_step(m, d)
+
+    def total_mass(self) -> float:
+        """Robot mass as compiled (all bodies but the world and the ball), for tests."""
+        ball = self._mj.mj_name2id(self.model, self._mj.mjtObj.mjOBJ_BODY, "ball")
+        return float(sum(self.model.body_mass[i] for i in range(1, self.model.nbody) if i != ball))
+
+    def ball_mass(self) -> float:
+        return float(self.model.body_mass[self._ball_body])
 
     def observe(self) -> Observation:
         d = self.data

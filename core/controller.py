@@ -39,18 +39,20 @@ class CtrlState(NamedTuple):
 
 @dataclass(frozen=True)
 class Feedback:
-    """IMU balance feedback: trunk attitude error (rad) and rate (rad/s) into
-    hip and ankle pitch/roll targets."""
+    """IMU balance feedback: trunk attitude error (rad) and rate (rad/s) into the
+    stance leg's hip and ankle pitch/roll targets. Values from a random search over
+    walking (in place and forward, drift and falls) and both kicks without a fall
+    on MuJoCo (docs/gait.md)."""
 
-    hip_pitch: float = 0.3
-    hip_pitch_rate: float = 0.0
-    ankle_pitch: float = 0.0  # attitude into the ankle made walking drift forward (docs/gait.md)
-    ankle_pitch_rate: float = 0.02
+    hip_pitch: float = 0.75
+    hip_pitch_rate: float = 0.055
+    ankle_pitch: float = 0.4
+    ankle_pitch_rate: float = 0.1
     hip_roll: float = 0.3
-    hip_roll_rate: float = 0.0
-    ankle_roll: float = 0.3
-    ankle_roll_rate: float = 0.02
-    swing_level: float = 1.0  # swing hip counter-rotates the trunk tilt, keeping the swing foot level in the world
+    hip_roll_rate: float = 0.02
+    ankle_roll: float = 0.63
+    ankle_roll_rate: float = 0.1
+    swing_level: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -182,7 +184,7 @@ class Controller:
                                 fb.ankle_roll * e_roll + fb.ankle_roll_rate * obs.gyro[0]])
             q = q + _scatter(xp, _LEG[side], ql)
         state = CtrlState(t=t_next, com=xp.stack([cx, cy]), esum=xp.stack([ex, ey]), q_ref=q)
-        info = dict(zmp_ref=z_now, zmp_model=xp.stack([px, py]), trunk_ref=trunk, feet=feet,
+        info = dict(zmp_ref=z_now, zmp_model=xp.stack([px, py]), trunk_ref=trunk, feet=feet, kick_offset=(dx, dz),
                     unreachable=unreachable, step=k)
         return state, q, info
 

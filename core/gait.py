@@ -62,19 +62,23 @@ def _pose_offset(c: np.ndarray, dx: float, dy: float) -> np.ndarray:
 def plan_steps(n_steps: int, velocity: Sequence[float] = (0.0, 0.0, 0.0),
                cfg: GaitConfig = GaitConfig(), first_swing: int = LEFT,
                durations: dict[int, float] | None = None, kicks: dict[int, tuple[int, np.ndarray]] | None = None,
-               start: Sequence[float] = (0.0, 0.0, 0.0), pad_to: int | None = None) -> Plan:
+               start: Sequence[float] = (0.0, 0.0, 0.0), pad_to: int | None = None,
+               hold: Sequence[int] = (), lifts: dict[int, float] | None = None) -> Plan:
     """Plan `n_steps` walking steps at `velocity` = (vx, vy, yaw rate) in the
     robot frame, then a closing step and a stand.
 
     `durations` overrides single steps' durations (1-based walking step index);
     `kicks` maps a walking step index to (kick kind, kick parameter vector) and
-    that step then swings the kick (core/kicks.py). Lateral and turning motion
+    that step then swings the kick (core/kicks.py). Steps in `hold` do not advance:
+    their swing foot lands beside the support foot (the kick step); `lifts` overrides
+    single steps' swing height. Lateral and turning motion
     happen on steps whose swing foot leads the motion, so the feet never cross.
     """
     if n_steps < 0:
         raise ValueError(f"n_steps must be >= 0, got {n_steps}")
     durations = durations or {}
     kicks = kicks or {}
+    lifts = lifts or {}
     t_nom = cfg.step_time
     ds_nom = cfg.double_support * t_nom
     centre = np.asarray(start, float)
@@ -86,8 +90,8 @@ def plan_steps(n_steps: int, velocity: Sequence[float] = (0.0, 0.0, 0.0),
     zmp = mid
     vx, vy, wz = (float(v) for v in velocity)
     side = first_swing
-    for k in range(1, n_steps + 2):
-        closing = k == n_steps + 1
+    for k in range(1, n_steps + 2 if n_steps > 0 else 1):  # no steps: stand, no closing step
+        closing = k == n_steps + 1 or k in hold
         dur = float(durations.get(k, t_nom))
         if dur <= ds_nom:
             raise ValueError(f"step {k}: duration {dur:.3f} s must exceed the double support {ds_nom:.3f} s")
@@ -104,7 +108,7 @@ def plan_steps(n_steps: int, velocity: Sequence[float] = (0.0, 0.0, 0.0),
         z_to = feet[support, :2].copy()
         kind, kp = kicks.get(k, (0, np.zeros(KICK_PARAMS)))
         rows.append(dict(dur=dur, ds=ds_nom, swing=side, f0=f0, f1=feet.copy(), z0=zmp, z1=z_to,
-                         lift=cfg.lift, kind=int(kind), kp=np.asarray(kp, float)))
+                         lift=float(lifts.get(k, cfg.lift)), kind=int(kind), kp=np.asarray(kp, float)))
         zmp = z_to
         side = support
     mid = feet[:, :2].mean(axis=0)

@@ -1,14 +1,289 @@
-"""Kick trajectories as offsets to the swing foot (filled in by the kick issue).
+"""The two kicks, as offsets to the swing foot of the kick step.
 
 `swing_offset(xp, kind, param, tau)` returns (dx, dz, dknee): sagittal offsets
 of the swing foot (m, along the foot's forward axis and up) and a knee-angle
-modifier (rad), at time tau since the kick step started.
+modifier (rad) at time `tau` since the kick step started. It is pure and
+branch-free (xp = numpy or jax.numpy); `kind` and `param` come from the plan.
+
+Maximum-impulse kick (Ficht & Behnke 2024, Eqs. 1-9)
+-----------------------------------------------------
+Kick angle (Eq. 1). The paper prints theta_k = atan2(z_h - r_b, x_b - r_b). With
+Eq. 9 (x_o = R sin theta, z_o = R (1 - cos theta), R = z_h - r_b) theta is the
+leg's swing angle from the vertical, so the argument order reads as atan2(x, y):
+the leg line through the hip point, tilted by theta, reaches the height of the
+ball's centre (r_b above the ground) at R tan theta ahead of the hip, which is
+x_b - r_b (the gap between the foot tip and the ball) when
+
+    theta_k = atan2(x_b - r_b, z_h - r_b).
+
+Read literally (atan2(y, x)) the kick angle would be about 80 degrees for any
+sensible ball distance. With Eq. 9's offsets the foot tip reaches R sin theta_k
+ahead, short of the gap by R (tan - sin) theta_k (about 1 mm at a 9 cm gap);
+tests/test_kicks.py checks that the planned foot meets the ball at theta_k.
+
+Phases, each with constant acceleration +-alpha_k (Eqs. 2-8):
+  Prepare (only if theta_pre < 0): -alpha to theta_pre / 2, +alpha to theta_pre at rest,
+      t_pre = 2 sqrt(|theta_pre| / alpha);
+  Swing: +alpha for t_sw = omega_k / alpha over theta_sw = alpha t_sw^2 / 2, reaching
+      theta_k at omega_k;
+  Continue: omega_k for t_ext = theta_ext / omega_k up to theta_ret = theta_k + theta_ext;
+  Return: -alpha for t_sw to theta_post = theta_ret + theta_sw at rest, then back to zero in
+      two symmetric halves, t_ret = t_sw + 2 sqrt(|theta_post| / alpha). Where those halves
+      would swing back faster than omega_k (sqrt(alpha theta_post) > omega_k), the return
+      accelerates to omega_k, cruises, and stops, so no phase exceeds the joint's speed.
+  t_k = t_pre + t_sw + t_ext + t_ret and the kick step's gait frequency f_g = 1 / t_k.
+When theta_pre >= 0 the swing-up is "on the way" (the case the paper leaves aside):
+there is no Prepare phase; the leg accelerates from zero to omega_k (over theta_sw) and
+cruises at omega_k until theta_k, so the swing lasts t_sw + (theta_k - theta_sw) / omega_k.
+
+alpha_k = tau_h / I_l (Eq. 4): I_l is the kicking leg's composite inertia about the
+hip pitch axis in the kick pose, from the robot description, plus the hip servos'
+armature; tau_h is the servo model's hip-pitch torque averaged over the swing: on the
+linear torque-speed line the torque available while accelerating from 0 to omega_k
+averages stall (1 - omega_k / (2 omega_0)).
+
+Waveform kick (the baseline)
+----------------------------
+Pavlichenko et al. 2023 give "parametric in-walk kicks through waveforms" without
+a public definition. Ours: over the kick step's single support (nominal gait
+frequency, phase s in [0, 1]), the swing foot gets
+
+    dx(s) = -backswing * bump(s; c_back, w) + forward * bump(s; peak, w)
+    dz(s) = lift * bump(s; peak, w)
+
+with bump(s; c, w) = (1 + cos(pi (s - c) / w)) / 2 for |s - c| < w, else 0, and
+c_back = peak - w: a smooth backswing, then a forward swing that peaks at `peak`,
+added to the gait's normal swing trajectory. Amplitude and timing are parameters;
+tools/tune_waveform.py searches them for the strongest kick that does not fall.
 """
 from __future__ import annotations
 
-NONE = 0
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+NONE, MAX_IMPULSE, WAVEFORM = 0, 1, 2
+N_PARAM = 16
+
+
+@dataclass(frozen=True)
+class MaxImpulseKick:
+    """Phase parameters of one maximum-impulse kick (all angles in rad)."""
+
+    r_b: float
+    x_b: float
+    z_h: float
+    omega_k: float
+    alpha_k: float
+    theta_ext: float
+    knee_gain: float = 0.0
+
+    @property
+    def radius(self) -> float:
+        """R = z_h - r_b, the lever of Eq. 9."""
+        return self.z_h - self.r_b
+
+    @property
+    def theta_k(self) -> float:
+        return math.atan2(self.x_b - self.r_b, self.z_h - self.r_b)
+
+    @property
+    def t_accel(self) -> float:
+        return self.omega_k / self.alpha_k
+
+    @property
+    def theta_sw(self) -> float:
+        return 0.5 * self.alpha_k * self.t_accel**2
+
+    @property
+    def prepare(self) -> bool:
+        """True when theta_pre is not on the way (a swing-up is needed)."""
+        return self.theta_k - self.theta_sw < 0.0
+
+    @property
+    def theta_pre(self) -> float:
+        return self.theta_k - self.theta_sw if self.prepare else 0.0
+
+    @property
+    def t_pre(self) -> float:
+        return 2.0 * math.sqrt(abs(self.theta_pre) / self.alpha_k)
+
+    @property
+    def t_sw(self) -> float:
+        """Swing time: omega_k / alpha_k, plus the cruise when there is no Prepare."""
+        cruise = 0.0 if self.prepare else (self.theta_k - self.theta_sw) / self.omega_k
+        return self.t_accel + cruise
+
+    @property
+    def t_ext(self) -> float:
+        return self.theta_ext / self.omega_k
+
+    @property
+    def theta_ret(self) -> float:
+        return self.theta_k + self.theta_ext
+
+    @property
+    def theta_post(self) -> float:
+        return self.theta_ret + self.theta_sw
+
+    @property
+    def return_capped(self) -> bool:
+        """True when the symmetric return of Eq. 8 would swing back faster than
+        omega_k (sqrt(alpha theta_post) > omega_k); the return then cruises at omega_k."""
+        return math.sqrt(self.alpha_k * abs(self.theta_post)) > self.omega_k
+
+    @property
+    def t_ret(self) -> float:
+        if not self.return_capped:
+            return self.t_accel + 2.0 * math.sqrt(abs(self.theta_post) / self.alpha_k)
+        cruise = (abs(self.theta_post) - self.omega_k**2 / self.alpha_k) / self.omega_k
+        return self.t_accel + 2.0 * self.t_accel + cruise
+
+    @property
+    def t_k(self) -> float:
+        return self.t_pre + self.t_sw + self.t_ext + self.t_ret
+
+    @property
+    def f_g(self) -> float:
+        return 1.0 / self.t_k
+
+    @property
+    def t_impact(self) -> float:
+        """Time after the kick starts at which theta reaches theta_k."""
+        return self.t_pre + self.t_sw
+
+    def segments(self) -> list[tuple[float, float]]:
+        """(duration, acceleration) of each constant-acceleration piece: Prepare (2),
+        Swing, its cruise (no-Prepare case), Continue, Return (decelerate, back
+        down, cruise at -omega_k when capped, stop)."""
+        a = self.alpha_k
+        h_pre = 0.5 * self.t_pre
+        cruise = self.t_sw - self.t_accel
+        if self.return_capped:
+            h_post = self.t_accel
+            back = (abs(self.theta_post) - self.omega_k**2 / a) / self.omega_k
+        else:
+            h_post = math.sqrt(abs(self.theta_post) / a)
+            back = 0.0
+        return [(h_pre, -a), (h_pre, a), (self.t_accel, a), (cruise, 0.0), (self.t_ext, 0.0),
+                (self.t_accel, -a), (h_post, -a), (back, 0.0), (h_post, a)]
+
+    def param(self, t_start: float) -> np.ndarray:
+        """Packed parameter vector for the plan (see swing_offset)."""
+        seg = self.segments()
+        p = np.zeros(N_PARAM)
+        p[0] = t_start
+        p[1:10] = [d for d, _ in seg]
+        p[10] = self.alpha_k
+        p[11] = self.radius
+        p[12] = self.knee_gain
+        return p
+
+
+def max_impulse_angle(xp, param, t):
+    """Swing angle and rate (theta_l, omega_l) at time t since the kick started,
+    from the packed parameters: integrates the constant-acceleration pieces."""
+    durations = [param[1 + i] for i in range(9)]
+    a = param[10]
+    signs = (-1.0, 1.0, 1.0, 0.0, 0.0, -1.0, -1.0, 0.0, 1.0)
+    theta = 0.0 * t
+    omega = 0.0 * t
+    start = 0.0 * t
+    out_th, out_om = 0.0 * t, 0.0 * t
+    for d, s in zip(durations, signs):
+        acc = s * a
+        dt = xp.clip(t - start, 0.0, d)
+        inside = (t >= start) & (t < start + d)
+        th_i = theta + omega * dt + 0.5 * acc * dt * dt
+        om_i = omega + acc * dt
+        out_th = xp.where(inside, th_i, out_th)
+        out_om = xp.where(inside, om_i, out_om)
+        theta = theta + omega * d + 0.5 * acc * d * d
+        omega = omega + acc * d
+        start = start + d
+    return out_th, out_om
+
+
+@dataclass(frozen=True)
+class WaveformKick:
+    forward: float = 0.20  # m, forward swing amplitude
+    backswing: float = 0.06  # m
+    peak: float = 0.5  # phase of the forward peak in the single support
+    width: float = 0.3  # half-width of each bump, in phase
+    lift: float = 0.03  # m, extra lift at the forward peak
+
+    def param(self, ds: float, ss: float) -> np.ndarray:
+        p = np.zeros(N_PARAM)
+        p[:7] = [ds, ss, self.forward, self.backswing, self.peak, self.width, self.lift]
+        return p
+
+
+def _bump(xp, s, c, w):
+    u = (s - c) / xp.maximum(w, 1e-6)
+    return xp.where(xp.abs(u) < 1.0, 0.5 * (1.0 + xp.cos(np.pi * u)), 0.0 * u)
+
+
+def waveform_offset(xp, param, tau):
+    ds, ss, fwd, back, peak, width, lift = (param[i] for i in range(7))
+    s = xp.clip((tau - ds) / xp.maximum(ss, 1e-6), 0.0, 1.0)
+    fb = _bump(xp, s, peak, width)
+    dx = fwd * fb - back * _bump(xp, s, peak - width, width)
+    return dx, lift * fb
 
 
 def swing_offset(xp, kind, param, tau):
+    """(dx, dz, dknee) of the kick step's swing foot at time tau since the step started."""
+    theta, _ = max_impulse_angle(xp, param, tau - param[0])
+    r = param[11]
+    mi_dx, mi_dz, mi_knee = r * xp.sin(theta), r * (1.0 - xp.cos(theta)), param[12] * theta
+    wf_dx, wf_dz = waveform_offset(xp, param, tau)
+    is_mi = kind == MAX_IMPULSE
+    is_wf = kind == WAVEFORM
     zero = 0.0 * tau
-    return zero, zero, zero
+    dx = xp.where(is_mi, mi_dx, xp.where(is_wf, wf_dx, zero))
+    dz = xp.where(is_mi, mi_dz, xp.where(is_wf, wf_dz, zero))
+    dknee = xp.where(is_mi, mi_knee, zero)
+    return dx, dz, dknee
+
+
+# --- planning helpers (numpy, once per trial) ---------------------------------------
+def leg_inertia(side: str, q_pose: np.ndarray) -> float:
+    """I_l: composite inertia of the kicking leg below the hip pitch joint about the
+    hip pitch axis, in pose `q_pose` (canonical joint order), plus the hip pitch
+    servos' armature (reflected rotor inertia)."""
+    from .kinematics import composite_inertia, hip_point, link_frames
+    from .robot import ADULT135, JOINT_NAMES
+    p = side[0]
+    names = [f"{p}_thigh", f"{p}_shank", f"{p}_ankle_link", f"{p}_foot"]
+    q = dict(zip(JOINT_NAMES, q_pose))
+    axis = link_frames(q)[f"{p}_hip_roll_link"][1] @ np.array([0.0, 1.0, 0.0])  # turned by hip yaw and roll
+    return composite_inertia(names, q, hip_point(side), axis) + ADULT135.joint(f"{p}_hip_pitch").armature
+
+
+def hip_torque(side: str, omega_k: float) -> float:
+    """tau_h: the servo model's hip-pitch torque averaged over an acceleration from
+    rest to omega_k on the linear torque-speed line."""
+    from .robot import ADULT135, NO_LOAD_SPEED, STALL_TORQUE
+    j = ADULT135.joint(f"{side[0]}_hip_pitch")
+    return STALL_TORQUE * j.servos * (1.0 - omega_k / (2.0 * NO_LOAD_SPEED))
+
+
+def plan_max_impulse(side: str, q_pose: np.ndarray, r_b: float, x_b: float, z_h: float,
+                     omega_k: float | None = None, theta_ext: float = 0.15, knee_gain: float = 0.0,
+                     alpha_scale: float = 1.0) -> MaxImpulseKick:
+    """The kick for a ball at x_b. alpha_k = alpha_scale * tau_h / I_l: alpha_scale = 1
+    is Eq. 4 as written; a smaller value plans a slower swing-up that the servo can
+    follow (its torque falls along the torque-speed line, gravity and the trunk's
+    reaction take their share), a free parameter tuned like the waveform's."""
+    from .robot import NO_LOAD_SPEED
+    omega_k = NO_LOAD_SPEED if omega_k is None else float(omega_k)
+    if not 0.0 < omega_k <= NO_LOAD_SPEED + 1e-12:
+        raise ValueError(f"omega_k must be in (0, {NO_LOAD_SPEED}] rad/s (the hip's no-load speed), got {omega_k}")
+    if x_b <= r_b:
+        raise ValueError(f"x_b ({x_b} m) must exceed the ball radius ({r_b} m): the ball would overlap the foot")
+    if not 0.0 < alpha_scale <= 1.0:
+        raise ValueError(f"alpha_scale must be in (0, 1], got {alpha_scale}")
+    alpha = alpha_scale * hip_torque(side, omega_k) / leg_inertia(side, q_pose)
+    return MaxImpulseKick(r_b=r_b, x_b=x_b, z_h=z_h, omega_k=omega_k, alpha_k=alpha, theta_ext=theta_ext,
+                          knee_gain=knee_gain)

@@ -16,7 +16,7 @@ from .robot import ADULT135, NO_LOAD_SPEED, STALL_TORQUE, Robot
 
 # Position gains in N m/rad and N m s/rad per servo; a joint driven by n servos
 # gets n times the gain, torque and armature.
-LEG_KP, LEG_KD = 150.0, 1.5
+LEG_KP, LEG_KD = 300.0, 6.0
 ARM_KP, ARM_KD = 20.0, 0.5
 
 

@@ -1,6 +1,159 @@
-"""Kick sections of a scenario ([[kick]] approaches, [placement]); filled in by the kick issue."""
+"""Kick sections of a scenario: [[kick]] approaches, [placement], [kick_gait]."""
 from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from .core.robot import NO_LOAD_SPEED
+
+APPROACHES = ("max_impulse", "waveform")
+PLACEMENT_KINDS = ("fixed", "grid", "random")
+HIP_PITCH_RANGE = (-2.0, 1.0)  # core/robot.py; swing angles must stay inside it
+
+
+@dataclass(frozen=True)
+class KickApproach:
+    name: str
+    approach: str  # "max_impulse" | "waveform"
+    leg: str = "right"
+    # maximum impulse
+    omega_k: float = NO_LOAD_SPEED
+    theta_ext: float = 0.15
+    knee_gain: float = 0.0
+    alpha_scale: float = 1.0
+    # waveform
+    forward: float = 0.20
+    backswing: float = 0.06
+    peak: float = 0.5
+    width: float = 0.3
+    lift: float = 0.03
+
+
+@dataclass(frozen=True)
+class Placements:
+    """Ball placements. fixed: one; grid: the product of the value lists; random:
+    `count` draws from uniform ranges. `noise` (m, standard deviation) is added per
+    trial to the ball's x and y, seeded by the trial only."""
+
+    kind: str = "fixed"
+    x_b: tuple[float, ...] = (0.20,)  # ball centre ahead of the kicking foot tip, m
+    lateral: tuple[float, ...] = (0.0,)  # ball centre beside the kicking foot's centre line, m (+ = left)
+    angle: tuple[float, ...] = (0.0,)  # approach angle: robot heading vs the kick direction (+x), rad
+    count: int = 1  # random only
+    noise: float = 0.0
+
+    @property
+    def n(self) -> int:
+        if self.kind == "fixed":
+            return 1
+        if self.kind == "grid":
+            return len(self.x_b) * len(self.lateral) * len(self.angle)
+        return self.count
+
+
+
+@dataclass(frozen=True)
+class KickGait:
+    velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)  # walking velocity before/after the kick
+    steps_before: int = 4  # walking steps before the kick step (the kick step's leg is the kicking leg)
+    walk_after_s: float = 3.0  # walking after the kick step, s
+    start_jitter_s: float = 0.0  # uniform jitter of the stand before walking (start phase), s
+    timeout_s: float = 30.0  # the trial ends when the ball rests or at this time
+    kick_lift: float = 0.045  # swing height of the kick step's own gait trajectory (the kick adds Eq. 9's z_o)
+
+
+def _range_list(t, key, default, lo, hi, allowed):
+    v = t.get(key, (float, list), default, allowed=allowed)
+    vals = [v] if not isinstance(v, list) else v
+    if not vals or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in vals):
+        t.fail(t._key(key), v, allowed)
+    for x in vals:
+        if not lo <= float(x) <= hi or not math.isfinite(float(x)):
+            t.fail(t._key(key), x, allowed)
+    return tuple(float(x) for x in vals)
 
 
 def parse_kicks(root, data, path):
-    return [], None
+    from .scenario import _Table, in_range
+
+    kicks = []
+    root.seen.add("kick")
+    raw = data.get("kick", [])
+    if not isinstance(raw, list):
+        root.fail("kick", raw, "an array of tables [[kick]]")
+    for i, k in enumerate(raw):
+        t = _Table(path, f"kick[{i}]", k)
+        name = t.get("name", str)
+        approach = t.get("approach", str, check=lambda v: v in APPROACHES, allowed=f"one of {list(APPROACHES)}")
+        leg = t.get("leg", str, "right", check=lambda v: v in ("left", "right"), allowed="'left' or 'right'")
+        kw = dict(name=name, approach=approach, leg=leg)
+        if approach == "max_impulse":
+            kw["omega_k"] = t.get("omega_k", float, NO_LOAD_SPEED, check=lambda v: 0.0 < v <= NO_LOAD_SPEED,
+                                  allowed=f"a kick speed in (0, {NO_LOAD_SPEED}] rad/s (the hip servo's no-load speed)")
+            kw["theta_ext"] = t.get("theta_ext", float, 0.15, check=in_range(0.0, 0.6),
+                                    allowed="an extension angle from 0 to 0.6 rad")
+            kw["knee_gain"] = t.get("knee_gain", float, 0.0, check=in_range(-1.0, 1.0),
+                                    allowed="a knee modifier gain from -1 to 1")
+            kw["alpha_scale"] = t.get("alpha_scale", float, 1.0, check=lambda v: 0.1 <= v <= 1.0,
+                                      allowed="a share of Eq. 4's acceleration from 0.1 to 1")
+        else:
+            kw["forward"] = t.get("forward", float, 0.20, check=in_range(0.0, 0.4), allowed="a forward swing from 0 to 0.4 m")
+            kw["backswing"] = t.get("backswing", float, 0.06, check=in_range(0.0, 0.2), allowed="a backswing from 0 to 0.2 m")
+            kw["peak"] = t.get("peak", float, 0.5, check=in_range(0.2, 0.9), allowed="a peak phase from 0.2 to 0.9")
+            kw["width"] = t.get("width", float, 0.3, check=in_range(0.05, 0.5), allowed="a bump half-width from 0.05 to 0.5")
+            kw["lift"] = t.get("lift", float, 0.03, check=in_range(0.0, 0.15), allowed="an extra lift from 0 to 0.15 m")
+            if kw["peak"] - 2 * kw["width"] < -0.5:
+                t.fail(f"kick[{i}].width", kw["width"], "a width with peak - 2 width >= -0.5 (the backswing must start in the step)")
+        t.done()
+        kicks.append(KickApproach(**kw))
+
+    placements = None
+    if "placement" in data or kicks:
+        p = root.sub("placement")
+        kind = p.get("kind", str, "fixed", check=lambda v: v in PLACEMENT_KINDS, allowed=f"one of {list(PLACEMENT_KINDS)}")
+        x_b = _range_list(p, "x_b", 0.20, 0.12, 0.6, "ball distances x_b from 0.12 m (just beyond the ball radius) to 0.6 m")
+        lateral = _range_list(p, "lateral", 0.0, -0.15, 0.15, "lateral offsets from -0.15 to 0.15 m")
+        angle = _range_list(p, "angle", 0.0, -0.6, 0.6, "approach angles from -0.6 to 0.6 rad")
+        count = p.get("count", int, 1, check=in_range(1, 1_000_000), allowed="a placement count from 1 to 1000000")
+        noise = p.get("noise", float, 0.0, check=in_range(0.0, 0.05), allowed="a placement noise SD from 0 to 0.05 m")
+        p.done()
+        if kind == "fixed" and (len(x_b) > 1 or len(lateral) > 1 or len(angle) > 1):
+            p.fail("placement.kind", kind, "'grid' or 'random' when x_b, lateral or angle list several values")
+        if kind == "random" and any(len(v) != 2 for v in (x_b, lateral, angle) if len(v) > 1):
+            p.fail("placement", {"x_b": x_b, "lateral": lateral, "angle": angle},
+                   "for kind = 'random', each of x_b, lateral, angle is a number or a [min, max] pair")
+        placements = Placements(kind, x_b, lateral, angle, count, noise)
+
+    g = root.sub("kick_gait")
+    vel = g.vector("velocity", 3, (0.0, 0.0, 0.0), allowed="[vx m/s, vy m/s, yaw rate rad/s]")
+    if abs(vel[0]) > 0.3 or vel[1] != 0.0 or vel[2] != 0.0:
+        g.fail("kick_gait.velocity", list(vel), "forward walking only: [vx, 0, 0] with |vx| <= 0.3 m/s")
+    kick_gait = KickGait(
+        velocity=vel,
+        steps_before=g.get("steps_before", int, 4, check=in_range(1, 100), allowed="1 to 100 walking steps"),
+        walk_after_s=g.get("walk_after_s", float, 3.0, check=in_range(0.0, 60.0), allowed="0 to 60 s"),
+        start_jitter_s=g.get("start_jitter_s", float, 0.0, check=in_range(0.0, 2.0), allowed="0 to 2 s"),
+        timeout_s=g.get("timeout_s", float, 30.0, check=in_range(2.0, 300.0), allowed="2 to 300 s"),
+        kick_lift=g.get("kick_lift", float, 0.045, check=in_range(0.0, 0.1), allowed="a kick-step swing height from 0 to 0.1 m"))
+    g.done()
+    for i, k in enumerate(kicks):
+        if k.approach == "max_impulse" and placements is not None:
+            _check_swing_within_limits(root, i, k, placements)
+    return kicks, placements, kick_gait
+
+
+def _check_swing_within_limits(root, i, k: KickApproach, placements: Placements) -> None:
+    """theta_post (the swing's peak) added to the standing hip pitch must stay inside
+    the hip pitch joint limit, for the farthest ball of the placements."""
+    from .core.controller import Controller
+    from .core.kicks import plan_max_impulse
+    ctrl = Controller()
+    q = ctrl.standing_pose()
+    hip = q[ctrl.robot.joint_names.index(f"{k.leg[0]}_hip_pitch")]
+    for x_b in (min(placements.x_b), max(placements.x_b)):
+        plan = plan_max_impulse(k.leg, q, 0.11, x_b, ctrl.config.hip_height, k.omega_k, k.theta_ext,
+                                alpha_scale=k.alpha_scale)
+        if hip - plan.theta_post < HIP_PITCH_RANGE[0] or hip - plan.theta_pre > HIP_PITCH_RANGE[1]:
+            root.fail(f"kick[{i}].theta_ext", k.theta_ext,
+                      f"a swing that keeps the hip pitch inside {HIP_PITCH_RANGE} rad; with x_b = {x_b} m "
+                      f"theta_post = {plan.theta_post:.2f} rad reaches {hip - plan.theta_post:.2f} rad")

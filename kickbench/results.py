@@ -48,6 +48,8 @@ class TrialRow:
     omega_k: float = NAN
     alpha_k: float = NAN
     theta_k: float = NAN
+    engine_version: str = ""
+    commit: str = ""
 
     @classmethod
     def columns(cls) -> list[str]:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 from .results import TrialRow, append_row, git_commit, host_info, read_rows, write_run_json
@@ -32,7 +32,7 @@ def trial_seed(sc: Scenario, case_index: int, placement: int, trial: int) -> int
 
 def cells_for(sc: Scenario, backends: list[str], trials: int) -> list[Cell]:
     cells = []
-    n_place = 1 if sc.placements is None else sc.placements.count
+    n_place = 1 if sc.placements is None else sc.placements.n
     for b in backends:
         for w in sc.walks:
             cells += [Cell(b, w.name, 0, t) for t in range(trials)]
@@ -55,8 +55,16 @@ def _backend(name: str, sc: Scenario):
     return _BACKENDS[key]
 
 
-def run_cell(sc: Scenario, cell: Cell) -> TrialRow:
-    """Run one cell in this process. Any failure becomes a row with its error."""
+def run_cell(sc: Scenario, cell: Cell, stamp: dict | None = None) -> TrialRow:
+    """Run one cell in this process, stamped with the engine version and commit.
+    Any failure becomes a row with its error."""
+    row = _run_cell(sc, cell)
+    if stamp:
+        row = replace(row, engine_version=stamp.get("engines", {}).get(cell.backend, ""), commit=stamp.get("commit", ""))
+    return row
+
+
+def _run_cell(sc: Scenario, cell: Cell) -> TrialRow:
     from .results import NAN
     from .trials import run_walk
     names = [w.name for w in sc.walks] + [k.name for k in sc.kicks]
@@ -82,8 +90,8 @@ def run_cell(sc: Scenario, cell: Cell) -> TrialRow:
 
 
 def _worker(args):
-    sc, cell = args
-    return run_cell(sc, cell)
+    sc, cell, stamp = args
+    return run_cell(sc, cell, stamp)
 
 
 def engine_versions(backends: list[str]) -> dict[str, str]:
@@ -117,6 +125,7 @@ def run(sc: Scenario, backends: list[str], trials: int, jobs: int, out_dir: Path
                 resumed=len(cells) - len(todo))
     if out_dir is not None:
         write_run_json(out_dir / "run.json", dict(meta, status="running"))
+    stamp = dict(engines=meta["engines"], commit=meta["commit"])
     rows = dict(done)
     bar = tqdm(total=len(cells), initial=len(cells) - len(todo), unit="trial", disable=not progress,
                dynamic_ncols=True, desc=sc.name)
@@ -131,10 +140,10 @@ def run(sc: Scenario, backends: list[str], trials: int, jobs: int, out_dir: Path
     try:
         if jobs == 1:
             for c in todo:
-                finish(run_cell(sc, c))
+                finish(run_cell(sc, c, stamp))
         else:
             with ProcessPoolExecutor(max_workers=jobs) as pool:
-                futures = [pool.submit(_worker, (sc, c)) for c in todo]
+                futures = [pool.submit(_worker, (sc, c, stamp)) for c in todo]
                 for f in as_completed(futures):
                     finish(f.result())
     finally:

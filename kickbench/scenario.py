@@ -62,6 +62,7 @@ class Scenario:
     walks: tuple[Walk, ...] = ()
     kicks: tuple[Any, ...] = ()  # kick approaches, see kickbench.kick_scenario
     placements: Any = None
+    kick_gait: Any = None
     extra: dict = field(default_factory=dict)
 
 
@@ -221,7 +222,7 @@ def parse(data: dict, path: str = "<scenario>") -> Scenario:
         walks.append(Walk(wname, vel, duration, steps))
 
     from . import kick_scenario  # kick approaches and placements (their own keys)
-    kicks, placements = kick_scenario.parse_kicks(root, data, path)
+    kicks, placements, kick_gait = kick_scenario.parse_kicks(root, data, path)
     root.done()
     if not walks and not kicks:
         raise ScenarioError(f"{path}: the scenario has no [[walk]] and no [[kick]] entries: nothing to run")
@@ -231,7 +232,7 @@ def parse(data: dict, path: str = "<scenario>") -> Scenario:
         raise ScenarioError(f"{path}: duplicate case name {sorted(dup)[0]!r} in [[walk]]/[[kick]]: names must be unique")
     return Scenario(path=path, name=name, description=description, backends=tuple(backends), trials=trials,
                     seed=seed, timestep=timestep, gait=gait, ball=ball, turf=turf, walks=tuple(walks),
-                    kicks=tuple(kicks), placements=placements)
+                    kicks=tuple(kicks), placements=placements, kick_gait=kick_gait)
 
 
 MAX_OMEGA = NO_LOAD_SPEED

@@ -125,7 +125,7 @@ def simulate(backend: Backend, controller: Controller, plan: Plan, duration: flo
                 fell, fall_time = True, obs.t
                 if stop_on_fall:
                     break
-            if on_tick is not None and on_tick(obs, info):
+            if on_tick is not None and on_tick(obs, dict(info, q_ref=q_ref)):
                 break
     except SimulationDiverged as e:
         error = f"diverged: {e}"

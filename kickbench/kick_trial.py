@@ -1,0 +1,240 @@
+"""One in-walk kick trial: walk, kick on a step of the kicking leg, keep walking,
+follow the ball until it rests, measure."""
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from .core import kicks
+from .core.controller import Controller
+from .core.gait import LEFT, RIGHT, Plan, foot_poses, plan_steps
+from .core.kinematics import hip_point, leg_fk
+from .core.robot import ANKLE_TO_SOLE, FOOT_HEIGHT, FOOT_LENGTH, FOOT_TIP_X, FOOT_X_OFFSET, JOINT_NAMES, LEG_JOINTS
+from .core.turf import CONTACT_SLACK
+from .kick_scenario import KickApproach, KickGait, Placements
+from .results import NAN, TrialRow
+from .scenario import Scenario
+from .sim import simulate
+from .trials import controller_for
+
+REST_SPEED = 0.02  # m/s: the ball is at rest below this ...
+REST_TIME = 0.25  # ... for this long, on the ground
+TOUCH_SPEED = 0.05  # m/s: the ball only moves when the robot touches it
+
+
+def placement_values(sc: Scenario, index: int) -> tuple[float, float, float]:
+    """(x_b, lateral, angle) of placement `index`; random placements depend only on
+    the scenario's seed and the index."""
+    pl: Placements = sc.placements
+    if pl.kind == "fixed":
+        return pl.x_b[0], pl.lateral[0], pl.angle[0]
+    if pl.kind == "grid":
+        return tuple(itertools.product(pl.x_b, pl.lateral, pl.angle))[index]
+    rng = np.random.default_rng(np.random.SeedSequence([sc.seed, 7919, index]))
+
+    def draw(v):
+        return float(v[0]) if len(v) == 1 else float(rng.uniform(v[0], v[1]))
+    return draw(pl.x_b), draw(pl.lateral), draw(pl.angle)
+
+
+@dataclass
+class KickSetup:
+    plan: Plan
+    kick_step: int
+    side: int  # LEFT / RIGHT
+    ball_pos: np.ndarray
+    heading: float
+    t_kick_start: float  # start of the kick step's single support
+    step_duration: float
+    t_k: float
+    mi: kicks.MaxImpulseKick | None
+    x_b: float
+    lateral: float
+    angle: float
+    noise: np.ndarray
+
+
+def setup_kick(sc: Scenario, kick: KickApproach, controller: Controller, placement: int, seed: int,
+               pad_to: int | None = None) -> KickSetup:
+    kg: KickGait = sc.kick_gait
+    rng = np.random.default_rng(seed)
+    x_b, lateral, angle = placement_values(sc, placement)
+    noise = rng.normal(0.0, sc.placements.noise, 2) if sc.placements.noise > 0 else np.zeros(2)
+    jitter = float(rng.uniform(0.0, kg.start_jitter_s)) if kg.start_jitter_s > 0 else 0.0
+    gait = replace(controller.config.gait, stand_time=controller.config.gait.stand_time + jitter)
+    side = RIGHT if kick.leg == "right" else LEFT
+    kk = kg.steps_before + 1
+    first = side if kk % 2 == 1 else 1 - side
+    ds = gait.double_support * gait.step_time
+    mi = None
+    if kick.approach == "max_impulse":
+        mi = kicks.plan_max_impulse(kick.leg, controller.standing_pose(), sc.ball.radius, x_b,
+                                    controller.config.hip_height, kick.omega_k, kick.theta_ext, kick.knee_gain,
+                                    kick.alpha_scale)
+        dur = ds + mi.t_k
+        kind, param = kicks.MAX_IMPULSE, mi.param(ds)
+        t_k = mi.t_k
+    else:
+        dur = gait.step_time
+        wf = kicks.WaveformKick(kick.forward, kick.backswing, kick.peak, kick.width, kick.lift)
+        kind, param = kicks.WAVEFORM, wf.param(ds, dur - ds)
+        t_k = dur - ds
+    n_after = int(math.ceil(kg.walk_after_s * gait.step_hz))
+    plan = plan_steps(kg.steps_before + 1 + n_after, kg.velocity, gait, first_swing=first,
+                      durations={kk: dur}, kicks={kk: (kind, param)}, hold=(kk,), lifts={kk: kg.kick_lift},
+                      pad_to=pad_to)
+    foot = plan.foot_to[kk, side]  # where the kicking foot stands at the kick
+    yaw = float(foot[2])
+    fwd = np.array([math.cos(yaw), math.sin(yaw)])
+    left = np.array([-fwd[1], fwd[0]])
+    tip = foot[:2] + fwd * (FOOT_LENGTH / 2)
+    ball_xy = tip + fwd * x_b * math.cos(angle) + left * (x_b * math.sin(angle) + lateral) + noise
+    return KickSetup(plan=plan, kick_step=kk, side=side, ball_pos=np.array([*ball_xy, sc.ball.radius]),
+                     heading=yaw, t_kick_start=float(plan.t0[kk] + ds), step_duration=dur, t_k=t_k, mi=mi,
+                     x_b=x_b, lateral=lateral, angle=angle, noise=noise)
+
+
+PARKED_BALL = (30.0, 30.0, 0.11)  # where the ball waits until the kick step begins
+
+
+def ball_in_front(tip_w: np.ndarray, su: "KickSetup", radius: float) -> np.ndarray:
+    """Ball centre x_b ahead of the foot tip (along the planned heading, turned by
+    the approach angle), `lateral` beside it, plus the trial's placement noise."""
+    fwd = np.array([math.cos(su.heading), math.sin(su.heading)])
+    left = np.array([-fwd[1], fwd[0]])
+    xy = tip_w[:2] + fwd * su.x_b * math.cos(su.angle) + left * (su.x_b * math.sin(su.angle) + su.lateral) + su.noise
+    return np.array([xy[0], xy[1], radius])
+
+
+def _leg(side: int):
+    p = "l" if side == LEFT else "r"
+    return np.array([JOINT_NAMES.index(f"{p}_{j}") for j in LEG_JOINTS])
+
+
+def _quat_mat(q):
+    w, x, y, z = q
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
+def measured_foot(obs, side: int):
+    """World ankle point and foot-tip point of the kicking foot, from the measured
+    base pose and joint angles (FK of the description: engine-neutral)."""
+    r_base = _quat_mat(obs.base_quat)
+    ankle, r_foot = leg_fk(np, obs.joint_q[_leg(side)])
+    hip = hip_point("left" if side == LEFT else "right")
+    ankle_w = obs.base_pos + r_base @ (hip + ankle)
+    tip_w = ankle_w + r_base @ r_foot @ np.array([FOOT_TIP_X, 0.0, -ANKLE_TO_SOLE + FOOT_HEIGHT / 2])
+    return ankle_w, tip_w
+
+
+@dataclass
+class KickTrace:
+    """Per-tick series of a kick trial (for metrics, the leg-angle plot and ball trajectories)."""
+
+    t: list
+    ball: list
+    ball_vel: list
+    tip: list
+    theta_plan: list
+    theta_meas: list
+
+
+def run_kick(backend, sc: Scenario, kick: KickApproach, placement: int, trial: int, seed: int,
+             controller: Controller | None = None, trace: bool = False):
+    """Run one kick trial; returns its TrialRow (and the KickTrace when `trace`)."""
+    controller = controller or controller_for(sc)
+    kg: KickGait = sc.kick_gait
+    su = setup_kick(sc, kick, controller, placement, seed)
+    kick_end = float(su.plan.t0[su.kick_step] + su.step_duration)
+    walk_end = kick_end + kg.walk_after_s
+    tr = KickTrace([], [], [], [], [], [])
+    lever = controller.config.hip_height - sc.ball.radius
+    fwd = np.array([math.cos(su.heading), math.sin(su.heading), 0.0])
+    state = {"rest_since": None, "touched": False, "placed": False}
+    t_place = float(su.plan.t0[su.kick_step])
+
+    def on_tick(obs, info):
+        t = obs.t
+        ankle_w, tip_w = measured_foot(obs, su.side)
+        if not state["placed"] and t >= t_place:
+            # The ball is put x_b ahead of the kicking foot's measured tip when the
+            # kick step begins (gait drift would otherwise change x_b trial to trial).
+            su.ball_pos = ball_in_front(tip_w, su, sc.ball.radius)
+            backend.place_ball(su.ball_pos)
+            state["placed"] = True
+            return False
+        tr.t.append(t)
+        tr.ball.append(obs.ball_pos.copy())
+        tr.ball_vel.append(obs.ball_vel.copy())
+        tr.tip.append(tip_w)
+        # Swing angle: planned from the kick; measured by inverting Eq. 9 on the
+        # measured ankle offset, i.e. the planned offset plus the tracking error
+        # FK(q) - FK(q_ref) of the kicking leg, in the trunk frame.
+        tau = t - float(su.plan.t0[su.kick_step])
+        in_step = 0.0 <= tau <= su.step_duration
+        th_plan, th_meas = NAN, NAN
+        if in_step:
+            p = su.plan.kick_param[su.kick_step]
+            if su.mi is not None:
+                th_plan = float(kicks.max_impulse_angle(np, p, tau - p[0])[0])
+            legs = _leg(su.side)
+            a_meas, _ = leg_fk(np, obs.joint_q[legs])
+            a_ref, _ = leg_fk(np, np.asarray(info["q_ref"])[legs])
+            dx, dz = (float(v) for v in info["kick_offset"])
+            err = a_meas - a_ref
+            th_meas = math.atan2(dx + err[0], lever - (dz + err[2]))
+        tr.theta_plan.append(th_plan)
+        tr.theta_meas.append(th_meas)
+        speed = float(np.linalg.norm(obs.ball_vel))
+        if speed > TOUCH_SPEED:
+            state["touched"] = True
+        on_ground = obs.ball_pos[2] <= sc.ball.radius + CONTACT_SLACK
+        if speed < REST_SPEED and on_ground:
+            state["rest_since"] = t if state["rest_since"] is None else state["rest_since"]
+        else:
+            state["rest_since"] = None
+        resting = state["rest_since"] is not None and t - state["rest_since"] >= REST_TIME
+        return t >= walk_end and resting
+
+    res = simulate(backend, controller, su.plan, kg.timeout_s, ball_pos=PARKED_BALL, stop_on_fall=False,
+                   on_tick=on_tick)
+    row = _row(sc, backend.name, kick, placement, trial, seed, su, res, tr, fwd, state, walk_end)
+    return (row, tr, su) if trace else row
+
+
+def _row(sc, backend_name, kick, placement, trial, seed, su: KickSetup, res, tr: KickTrace, fwd, state, walk_end):
+    ball = np.asarray(tr.ball) if tr.ball else np.zeros((1, 3))
+    vel = np.asarray(tr.ball_vel) if tr.ball_vel else np.zeros((1, 3))
+    t = np.asarray(tr.t) if tr.t else np.zeros(1)
+    tip = np.asarray(tr.tip) if tr.tip else np.zeros((1, 3))
+    speeds = np.linalg.norm(vel, axis=1)
+    i_max = int(np.argmax(speeds))
+    launch = float(speeds[i_max])
+    disp = ball[-1, :2] - su.ball_pos[:2]
+    dist = float(np.hypot(*disp))
+    touched = bool(state["touched"])
+    direction_err = math.degrees(math.atan2(fwd[0] * disp[1] - fwd[1] * disp[0], fwd[:2] @ disp)) if dist > 0.05 else NAN
+    elevation = math.degrees(math.atan2(vel[i_max, 2], math.hypot(vel[i_max, 0], vel[i_max, 1]))) if launch > TOUCH_SPEED else NAN
+    in_step = (t >= su.plan.t0[su.kick_step]) & (t <= su.plan.t0[su.kick_step] + su.step_duration)
+    foot_speed = np.linalg.norm(np.diff(tip, axis=0), axis=1) / np.maximum(np.diff(t), 1e-9) if len(t) > 1 else np.zeros(1)
+    peak_foot = float(foot_speed[in_step[1:]].max()) if len(t) > 1 and in_step[1:].any() else NAN
+    at_rest = res.sim_time >= walk_end and state["rest_since"] is not None
+    start_base = res.start.base_pos if res.start is not None else np.zeros(3)
+    end_base = res.final.base_pos if res.final is not None else start_base
+    mi = su.mi
+    return TrialRow(
+        scenario=sc.name, backend=backend_name, case=kick.name, approach=kick.approach, placement=placement,
+        trial=trial, seed=seed, ok=res.error is None, error=res.error or "", fell=res.fell,
+        fall_time_s=res.fall_time if res.fell else NAN, sim_time_s=res.sim_time, wall_time_s=res.wall_time,
+        real_time_factor=res.real_time_factor, walked_s=float(res.fall_time if res.fell else res.sim_time),
+        distance_travelled_m=float(np.hypot(*(end_base[:2] - start_base[:2]))),
+        ball_x_b_m=su.x_b, ball_lateral_m=su.lateral, ball_angle_rad=su.angle, contact=touched,
+        ball_distance_m=dist if touched else 0.0, ball_at_rest=bool(at_rest), launch_speed_mps=launch if touched else 0.0,
+        launch_elevation_deg=elevation, direction_error_deg=direction_err, peak_foot_speed_mps=peak_foot,
+        kick_duration_s=su.t_k, kick_step_hz=1.0 / su.step_duration,
+        omega_k=mi.omega_k if mi else NAN, alpha_k=mi.alpha_k if mi else NAN, theta_k=mi.theta_k if mi else NAN)

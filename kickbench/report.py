@@ -1,0 +1,265 @@
+"""`kickbench report DIR`: DIR/report.md and PNG plots, generated from DIR/trials.csv."""
+from __future__ import annotations
+
+import math
+import platform
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+
+from .paper_table import LABEL, PAPER, PAPER_RATIO
+from .results import TrialRow, read_rows
+
+APPROACHES = ("waveform", "max_impulse")
+
+
+def wilson(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
+    """95 % Wilson score interval of a proportion k / n."""
+    if n == 0:
+        return (math.nan, math.nan)
+    p = k / n
+    den = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def bootstrap_ratio(a: np.ndarray, b: np.ndarray, n: int = 5000, seed: int = 0) -> tuple[float, float, float]:
+    """Ratio of means a / b with a 95 % percentile bootstrap interval (seeded)."""
+    if len(a) == 0 or len(b) == 0 or b.mean() == 0:
+        return (math.nan, math.nan, math.nan)
+    rng = np.random.default_rng(seed)
+    ra = rng.choice(a, (n, len(a))).mean(axis=1)
+    rb = rng.choice(b, (n, len(b))).mean(axis=1)
+    ok = rb > 0
+    ratios = ra[ok] / rb[ok]
+    return (float(a.mean() / b.mean()), float(np.percentile(ratios, 2.5)), float(np.percentile(ratios, 97.5)))
+
+
+def _f(v, fmt=".2f"):
+    return "–" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, fmt)
+
+
+def _frame(rows: list[TrialRow]):
+    import pandas as pd
+    return pd.DataFrame([r.__dict__ for r in rows])
+
+
+def kick_table(df) -> list[str]:
+    lines = ["| backend | case | approach | N | mean / SD (m) | min | max | falls | fall rate (95 % CI) | missed | errors | "
+             "launch (m/s) | peak foot (m/s) | kick step (Hz) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for (backend, case, approach), g in df.groupby(["backend", "case", "approach"], sort=True):
+        ok = g[g.ok]
+        d = ok.ball_distance_m.to_numpy(float)
+        n = len(g)
+        falls = int(g.fell.sum())
+        lo, hi = wilson(falls, n)
+        lines.append(
+            f"| {backend} | {case} | {approach} | {n} | {_f(d.mean() if len(d) else math.nan)} / "
+            f"{_f(d.std(ddof=1) if len(d) > 1 else math.nan)} | {_f(d.min() if len(d) else math.nan)} | "
+            f"{_f(d.max() if len(d) else math.nan)} | {falls} | {falls / n:.0%} ({lo:.0%}–{hi:.0%}) | "
+            f"{int((~g.contact).sum())} | {int((~g.ok).sum())} | {_f(ok.launch_speed_mps.mean())} | "
+            f"{_f(ok.peak_foot_speed_mps.mean())} | {_f(ok.kick_step_hz.mean())} |")
+    return lines
+
+
+def ratio_table(df) -> list[str]:
+    """Each maximum-impulse case against the waveform rows of the same backend."""
+    lines = ["| backend | maximum-impulse case | mean (m) | mean waveform (m) | ratio | 95 % bootstrap CI | paper |",
+             "|---|---|---|---|---|---|---|"]
+    for (backend, case), g in df[df.approach == "max_impulse"].groupby(["backend", "case"], sort=True):
+        a = g[g.ok].ball_distance_m.to_numpy(float)
+        b = df[(df.backend == backend) & (df.approach == "waveform") & df.ok].ball_distance_m.to_numpy(float)
+        r, lo, hi = bootstrap_ratio(a, b)
+        lines.append(f"| {backend} | {case} | {_f(a.mean() if len(a) else math.nan)} | "
+                     f"{_f(b.mean() if len(b) else math.nan)} | {_f(r)} | {_f(lo)}–{_f(hi)} | {PAPER_RATIO:.2f} |")
+    return lines
+
+
+def paper_comparison(df) -> list[str]:
+    lines = ["| approach | source | N | mean / SD (m) | min | max | falls |", "|---|---|---|---|---|---|---|"]
+    for approach in APPROACHES:
+        p = PAPER[approach]
+        lines.append(f"| {LABEL[approach]} | paper (MuJoCo, NimbRo-OP2X) | {p['n']} | {p['mean']:.2f} / {p['sd']:.2f} | "
+                     f"{p['min']:.2f} | {p['max']:.2f} | {p['falls']} |")
+        for (backend, case), g in df[df.approach == approach].groupby(["backend", "case"], sort=True):
+            d = g[g.ok].ball_distance_m.to_numpy(float)
+            if len(d) == 0:
+                continue
+            lines.append(f"| {LABEL[approach]} | kickbench {backend}, `{case}` | {len(g)} | {d.mean():.2f} / "
+                         f"{_f(d.std(ddof=1) if len(d) > 1 else math.nan)} | {d.min():.2f} | {d.max():.2f} | "
+                         f"{int(g.fell.sum())} |")
+    return lines
+
+
+def cost_table(df) -> list[str]:
+    lines = ["| backend | trials | wall time per trial (s) | simulated s per wall s |", "|---|---|---|---|"]
+    for backend, g in df.groupby("backend", sort=True):
+        wall = g.wall_time_s.to_numpy(float)
+        sim = g.sim_time_s.to_numpy(float)
+        lines.append(f"| {backend} | {len(g)} | {wall.mean():.2f} | {sim.sum() / max(wall.sum(), 1e-12):.1f} |")
+    return lines
+
+
+def walk_table(df) -> list[str]:
+    lines = ["| backend | case | trials | walked (s) | travelled (m) | falls | real-time factor |",
+             "|---|---|---|---|---|---|---|"]
+    for (backend, case), g in df.groupby(["backend", "case"], sort=True):
+        lines.append(f"| {backend} | {case} | {len(g)} | {g.walked_s.mean():.1f} | {g.distance_travelled_m.mean():.2f} | "
+                     f"{int(g.fell.sum())} | {g.real_time_factor.mean():.1f} |")
+    return lines
+
+
+# --- plots --------------------------------------------------------------------------
+def _plt():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def plot_distances(df, out: Path) -> Path:
+    plt = _plt()
+    groups = sorted({(b, c) for b, c in zip(df.backend, df.case)})
+    fig, ax = plt.subplots(figsize=(max(4.0, 1.3 * len(groups) + 1), 3.4), dpi=120)
+    data = [df[(df.backend == b) & (df.case == c) & df.ok].ball_distance_m.to_numpy(float) for b, c in groups]
+    ax.boxplot(data, showmeans=True)
+    for i, d in enumerate(data, start=1):
+        ax.plot(np.full(len(d), i) + np.linspace(-0.12, 0.12, len(d)), d, ".", alpha=0.5, color="k", ms=3)
+    ax.set_xticks(range(1, len(groups) + 1), [f"{b}\n{a}" for b, a in groups], fontsize=8)
+    ax.set_ylabel("ball distance (m)")
+    ax.set_title("Ball distance per backend and kick", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(out)
+    plt.close(fig)
+    return out
+
+
+def plot_ball_paths(df, out: Path) -> Path:
+    """Top view: each trial's ball from its start (x_b ahead of the kicking foot,
+    lateral offset) to where it came to rest, from the row's distance and direction."""
+    plt = _plt()
+    backends = sorted(df.backend.unique())
+    fig, axes = plt.subplots(1, len(backends), figsize=(4.2 * len(backends), 3.6), dpi=120, squeeze=False)
+    for ax, b in zip(axes[0], backends):
+        for approach, color in zip(APPROACHES, ("C0", "C1")):
+            g = df[(df.backend == b) & (df.approach == approach) & df.ok]
+            for i, r in enumerate(g.itertuples()):
+                x0 = r.ball_x_b_m * math.cos(r.ball_angle_rad)
+                y0 = r.ball_lateral_m + r.ball_x_b_m * math.sin(r.ball_angle_rad)
+                err = math.radians(r.direction_error_deg) if not math.isnan(r.direction_error_deg) else 0.0
+                x1, y1 = x0 + r.ball_distance_m * math.cos(err), y0 + r.ball_distance_m * math.sin(err)
+                ax.plot([x0, x1], [y0, y1], color=color, alpha=0.4, lw=0.8, label=approach if i == 0 else None)
+                ax.plot([x1], [y1], "o", color=color, ms=2)
+        ax.set_title(b, fontsize=9)
+        ax.set_xlabel("forward from the kicking foot tip (m)")
+        ax.set_ylabel("lateral (m)")
+        ax.axis("equal")
+        ax.legend(fontsize=7)
+    fig.suptitle("Ball travel, start to rest (top view)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(out)
+    plt.close(fig)
+    return out
+
+
+def plot_placement_heatmaps(df, out: Path, value: str = "ball_distance_m", label: str = "mean ball distance (m)") -> Path | None:
+    """Heat map over the placement space (x_b by lateral offset), per backend and approach."""
+    plt = _plt()
+    groups = [(b, a) for b in sorted(df.backend.unique()) for a in APPROACHES if ((df.backend == b) & (df.approach == a)).any()]
+    if not groups or df.placement.nunique() < 4:
+        return None
+    fig, axes = plt.subplots(1, len(groups), figsize=(3.6 * len(groups), 3.2), dpi=120, squeeze=False)
+    xb_edges = np.linspace(df.ball_x_b_m.min(), df.ball_x_b_m.max() + 1e-9, 7)
+    lat_edges = np.linspace(df.ball_lateral_m.min(), df.ball_lateral_m.max() + 1e-9, 7)
+    for ax, (b, a) in zip(axes[0], groups):
+        g = df[(df.backend == b) & (df.approach == a)]
+        vals = g[value].astype(float).to_numpy()
+        s, _, _ = np.histogram2d(g.ball_x_b_m, g.ball_lateral_m, [xb_edges, lat_edges], weights=vals)
+        c, _, _ = np.histogram2d(g.ball_x_b_m, g.ball_lateral_m, [xb_edges, lat_edges])
+        with np.errstate(invalid="ignore", divide="ignore"):
+            m = s / c
+        im = ax.imshow(m.T, origin="lower", aspect="auto", extent=[xb_edges[0], xb_edges[-1], lat_edges[0], lat_edges[-1]],
+                       cmap="viridis")
+        fig.colorbar(im, ax=ax, fraction=0.046)
+        ax.set_title(f"{b} / {a}", fontsize=8)
+        ax.set_xlabel("x_b (m)")
+        ax.set_ylabel("lateral (m)")
+    fig.suptitle(label + " over ball placements", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(out)
+    plt.close(fig)
+    return out
+
+
+# --- the report -----------------------------------------------------------------------
+FIDELITY_NOTE = """| what | MuJoCo / MJX | PyBullet | DART |
+|---|---|---|---|
+| armature (0.015 kg m^2 per servo) | yes | not representable: omitted | not exposed by dartpy 6.20: omitted |
+| servo torque-speed envelope | core servo model, every step | same | same |
+| rolling resistance | core turf model (force + torque), native rolling friction off | same | same (DART has none natively) |
+| restitution (ball-turf, ball-foot) | under-damped soft contact, calibrated by a drop test | coefficient (product of bodies), threshold 0.05 m/s | coefficient (product), threshold 0.1 m/s |
+| contact | soft, pyramidal cone | hard impulses | hard LCP, Bullet collision detector |
+| joint friction loss | constraint | velocity motor with max force = friction loss | Coulomb friction |
+"""
+
+
+def write_report(directory: Path, title: str | None = None) -> Path:
+    csv_path = directory / "trials.csv"
+    if not csv_path.exists():
+        raise FileNotFoundError(f"{csv_path}: no trials.csv (run `kickbench run SCENARIO --out {directory}` first)")
+    rows = read_rows(csv_path)
+    if not rows:
+        raise ValueError(f"{csv_path}: no complete rows")
+    df = _frame(rows)
+    kicks = df[df.approach != "walk"]
+    walks = df[df.approach == "walk"]
+    scen = ", ".join(sorted(df.scenario.unique()))
+    engines = sorted({f"{b} {v}" for b, v in zip(df.backend, df.engine_version) if v})
+    commits = sorted({c for c in df.commit if c})
+    lines = [f"# kickbench report: {title or scen}", "",
+             f"- generated: {datetime.now(timezone.utc).isoformat(timespec='seconds')} from `{csv_path.name}` "
+             f"({len(df)} trials)",
+             f"- kickbench commit: {', '.join(commits) or 'unknown'}",
+             f"- engines: {', '.join(engines) or 'unknown'}",
+             f"- machine: {platform.machine()}, {platform.system()}, Python {platform.python_version()}",
+             ""]
+    if len(kicks):
+        lines += ["## Kicking distance and falls (the paper's Table I, per backend)", "", *kick_table(kicks), "",
+                  "Fall-rate intervals are 95 % Wilson score intervals.", "",
+                  "## Maximum impulse vs waveform", "", *ratio_table(kicks), "",
+                  "## Beside the paper's Table I", "", *paper_comparison(kicks), "",
+                  "The paper's robot is the real NimbRo-OP2X model with its parallel linkages and its own "
+                  "servo and turf parameters; ours is the adult135 serial model with the XM540-W270 "
+                  "torque-speed line (docs/model.md). Compare ratios, not metres.", ""]
+        plots = [plot_distances(kicks, directory / "distances.png"), plot_ball_paths(kicks, directory / "ball_paths.png")]
+        heat = plot_placement_heatmaps(kicks, directory / "placement_distance.png")
+        heat_fall = plot_placement_heatmaps(kicks.assign(fell=kicks.fell.astype(float)), directory / "placement_falls.png",
+                                            "fell", "fall rate")
+        lines += ["## Plots", ""]
+        for p in [*plots, heat, heat_fall]:
+            if p is not None:
+                lines.append(f"![{p.stem}]({p.name})")
+        for extra in ("leg_angle.png", "kick_filmstrip.png"):  # written by tools/plot_kick.py, if run
+            if (directory / extra).exists():
+                lines.append(f"![{extra[:-4]}]({extra})")
+        lines.append("")
+    if len(walks):
+        lines += ["## Walking", "", *walk_table(walks), ""]
+    lines += ["## Engine cost", "", *cost_table(df), "",
+              "## Engine fidelity", "", FIDELITY_NOTE,
+              "## Known limitations", "",
+              "- The robot is a serial-leg model of the NimbRo-OP2X (parallel linkages not modelled); servo counts, "
+              "armature, damping and friction loss are estimates (docs/model.md).",
+              "- The gait is open-loop in position (no footstep adaptation from the measured state); walking in "
+              "place drifts by centimetres per step.",
+              "- Ball-turf restitution 0.6 and rolling deceleration 0.30 m/s^2 are stated defaults, not measured "
+              "on a real pitch; the ball-foot contact uses the same contact parameters.",
+              "- The ball is placed x_b ahead of the kicking foot's measured tip when the kick step begins, as a "
+              "robot that has approached the ball would see it; placement noise is added then.",
+              ""]
+    out = directory / "report.md"
+    out.write_text("\n".join(lines))
+    return out
