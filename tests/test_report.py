@@ -1,0 +1,70 @@
+"""The report is generated from a small fixture trials.csv and contains the numbers."""
+import math
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from kickbench.report import bootstrap_ratio, wilson, write_report
+from kickbench.results import TrialRow, append_row, read_rows
+
+
+def _row(backend, case, approach, trial, dist, fell=False):
+    return TrialRow(scenario="fixture", backend=backend, case=case, approach=approach, placement=trial % 2, trial=trial,
+                    seed=trial, ok=True, error="", fell=fell, fall_time_s=1.0 if fell else math.nan, sim_time_s=10.0,
+                    wall_time_s=0.5, real_time_factor=20.0, walked_s=10.0, distance_travelled_m=0.1, ball_x_b_m=0.2,
+                    ball_lateral_m=0.01 * trial, ball_angle_rad=0.0, contact=True, ball_distance_m=dist,
+                    ball_at_rest=True, launch_speed_mps=2.0, launch_elevation_deg=5.0, direction_error_deg=1.0,
+                    peak_foot_speed_mps=2.1, kick_duration_s=1.0, kick_step_hz=0.9, omega_k=3.87, alpha_k=20.0,
+                    theta_k=0.18, engine_version="9.9.9", commit="abc123")
+
+
+@pytest.fixture
+def fixture_dir(tmp_path):
+    d = tmp_path / "run"
+    d.mkdir()
+    for i, dist in enumerate([2.0, 3.0, 4.0, 3.0]):
+        append_row(d / "trials.csv", _row("mujoco", "waveform", "waveform", i, dist))
+    for i, dist in enumerate([6.0, 5.0, 7.0, 6.0]):
+        append_row(d / "trials.csv", _row("mujoco", "max_impulse", "max_impulse", i, dist, fell=(i == 0)))
+    return d
+
+
+def test_report_contains_the_expected_numbers(fixture_dir):
+    out = write_report(fixture_dir)
+    text = out.read_text()
+    assert "| mujoco | waveform | waveform | 4 | 3.00 / 0.82 | 2.00 | 4.00 | 0 |" in text
+    assert "| mujoco | max_impulse | max_impulse | 4 | 6.00 / 0.82 | 5.00 | 7.00 | 1 | 25% (5%–70%) |" in text
+    assert "| mujoco | max_impulse | 6.00 | 3.00 | 2.00 |" in text  # ratio of means
+    assert "7.53 / 0.42" in text and "5.28 / 0.31" in text  # the paper's Table I beside ours
+    assert "mujoco 9.9.9" in text and "abc123" in text  # header from the rows
+    assert "Known limitations" in text and "armature" in text
+    for png in ("distances.png", "ball_paths.png"):
+        assert (fixture_dir / png).stat().st_size > 5000
+
+
+def test_wilson_and_bootstrap():
+    lo, hi = wilson(1, 4)
+    assert (lo, hi) == pytest.approx((0.0456, 0.6994), abs=1e-3)
+    assert wilson(0, 10) == pytest.approx((0.0, 0.2775), abs=1e-4)
+    assert wilson(10, 10) == pytest.approx((0.7225, 1.0), abs=1e-4)
+    r, lo, hi = bootstrap_ratio(np.array([6.0, 5.0, 7.0, 6.0]), np.array([2.0, 3.0, 4.0, 3.0]))
+    assert r == pytest.approx(2.0) and lo < 2.0 < hi
+
+
+def test_report_on_missing_or_empty_results(tmp_path, capsys):
+    from kickbench.cli import main
+    assert main(["report", str(tmp_path)]) == 2
+    assert "no trials.csv" in capsys.readouterr().err
+
+
+def test_shipped_default_report_matches_its_rows():
+    """reports/paper_table1 is generated from its own trials.csv, never edited by hand."""
+    d = Path(__file__).resolve().parents[1] / "reports" / "paper_table1"
+    rows = read_rows(d / "trials.csv")
+    assert len(rows) >= 30
+    text = (d / "report.md").read_text()
+    for case in {r.case for r in rows}:
+        ds = np.array([r.ball_distance_m for r in rows if r.case == case])
+        assert f"| {case} | " in text and f"{ds.mean():.2f} / {ds.std(ddof=1):.2f}" in text
