@@ -172,6 +172,7 @@ def plot_placement_heatmaps(df, out: Path, value: str = "ball_distance_m", label
     if not groups or df.placement.nunique() < 4:
         return None
     fig, axes = plt.subplots(1, len(groups), figsize=(3.6 * len(groups), 3.2), dpi=120, squeeze=False)
+    vmin, vmax = float(df[value].astype(float).min()), float(df[value].astype(float).max())  # one scale for all panels
     xb_edges = np.linspace(df.ball_x_b_m.min(), df.ball_x_b_m.max() + 1e-9, 7)
     lat_edges = np.linspace(df.ball_lateral_m.min(), df.ball_lateral_m.max() + 1e-9, 7)
     for ax, (b, a) in zip(axes[0], groups):
@@ -182,7 +183,7 @@ def plot_placement_heatmaps(df, out: Path, value: str = "ball_distance_m", label
         with np.errstate(invalid="ignore", divide="ignore"):
             m = s / c
         im = ax.imshow(m.T, origin="lower", aspect="auto", extent=[xb_edges[0], xb_edges[-1], lat_edges[0], lat_edges[-1]],
-                       cmap="viridis")
+                       cmap="viridis", vmin=vmin, vmax=vmax)
         fig.colorbar(im, ax=ax, fraction=0.046)
         ax.set_title(f"{b} / {a}", fontsize=8)
         ax.set_xlabel("x_b (m)")
@@ -197,10 +198,10 @@ def plot_placement_heatmaps(df, out: Path, value: str = "ball_distance_m", label
 # --- the report -----------------------------------------------------------------------
 FIDELITY_NOTE = """| what | MuJoCo / MJX | PyBullet | DART |
 |---|---|---|---|
-| armature (0.015 kg m^2 per servo) | yes | not representable: omitted | not exposed by dartpy 6.20: omitted |
+| armature (0.015 kg m^2 per servo) | native | not representable: added to the child link's inertia about the joint axis | not exposed by dartpy 6.20: same approximation |
 | servo torque-speed envelope | core servo model, every step | same | same |
 | rolling resistance | core turf model (force + torque), native rolling friction off | same | same (DART has none natively) |
-| restitution (ball-turf, ball-foot) | under-damped soft contact, calibrated by a drop test | coefficient (product of bodies), threshold 0.05 m/s | coefficient (product), threshold 0.1 m/s |
+| restitution (ball-turf, ball-foot) | under-damped soft contact: e = 0.59 in a 1 m drop for most impact phases, up to 0.94 for some | coefficient (product of bodies), threshold 0.05 m/s | coefficient (product), threshold 0.1 m/s |
 | contact | soft, pyramidal cone | hard impulses | hard LCP, Bullet collision detector |
 | joint friction loss | constraint | velocity motor with max force = friction loss | Coulomb friction |
 """

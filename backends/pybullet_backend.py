@@ -1,0 +1,299 @@
+"""PyBullet backend: the robot from core.urdf, the ball and the turf built in code.
+
+One p.DIRECT client per instance. The robot is loaded with
+URDF_USE_INERTIA_FROM_FILE as a floating-base multibody (the trunk is the URDF
+root); torques go in through TORQUE_CONTROL at every step, one physics substep
+of scene.timestep. PyBullet has no joint armature: each link's inertia about
+its joint axis carries it (core.urdf.inertia_with_armature, set with
+changeDynamics after loading; see FIDELITY).
+
+Contact materials. PyBullet combines two bodies' lateral friction and
+restitution by multiplying them, and has no per-pair override. MuJoCo's scene
+(core/mjcf.py) has three kinds of contact: robot-floor (friction
+scene.foot_friction, no bounce), ball-floor and ball-robot (friction
+turf.friction, the drop-test-calibrated bounce of ball.restitution). One floor cannot
+give all three with products, so the floor is two coincident static planes:
+`floor` touches only the robot (friction foot_friction, restitution 0) and
+`ball_floor` touches only the ball (friction 1, restitution 1). Robot contact
+geoms have friction 1 and restitution 1 (feet, shanks: the ball bounces off
+them as in MuJoCo) or 0 (trunk, which never meets the ball), the ball has
+friction turf.friction and restitution ball.restitution. So robot-floor =
+foot_friction x 1 with restitution 0 x r = 0; ball-floor = turf.friction x 1
+with restitution e x 1; ball-foot = turf.friction x 1 with restitution e x 1.
+Rolling and spinning friction are 0 everywhere: rolling resistance is the
+project's turf model (core/turf.py), applied through step()'s ball wrench.
+
+`FIDELITY` records what PyBullet cannot represent and what this backend does
+instead; the benchmark's report prints it.
+"""
+from __future__ import annotations
+
+import os
+import tempfile
+
+import numpy as np
+
+from ..core.robot import JOINT_NAMES, Scene
+from ..core.urdf import inertia_with_armature, robot_urdf
+from .base import Backend, Observation, ResetState
+
+GRAVITY = 9.81
+SOLVER_ITERATIONS = 50  # PyBullet's default; enough for the 8 foot contact points
+RESTITUTION_VELOCITY_THRESHOLD = 0.05  # m/s: impacts slower than this do not bounce
+FOOT_CONTACT_DISTANCE = 1e-3  # m: a foot closer than this to the floor touches it
+# Ball contacts. Bullet's contact row asks for the separating velocity
+# e |v_in| - distance / dt, so a speculative contact found a few mm before the
+# touch eats the bounce (a 1 m drop rebounded with 0.2..0.64 for e = 0.6,
+# depending on the step phase), and the position correction (ERP) adds
+# erp * penetration / dt on top. The ball therefore (1) processes only
+# touching contacts (contactProcessingThreshold 0) and (2) gets per-body
+# contact stiffness/damping, which Bullet maps to ERP = h k / (h k + c) and
+# CFM = 1 / (h k + c): k = 1, c = 1e6 gives a hard, correction-free contact,
+# so the rebound is the restitution coefficient itself (0.599..0.603 over the
+# step phase). The price: a ball penetration at impact (<= |v| dt) is not
+# pushed back while the ball stays in contact.
+BALL_CONTACT_STIFFNESS = 1.0
+BALL_CONTACT_DAMPING = 1e6
+MAX_JOINT_VELOCITY = 1000.0  # PyBullet clamps joint and base speeds at 100 (m/s, rad/s) by default
+
+FIDELITY: dict[str, str] = {
+    "armature": "approximated (PyBullet has no joint armature / reflected rotor inertia): each joint's armature "
+                "(MuJoCo dof_armature, 0.015 kg m^2 per servo) is added to its child link's rotational inertia "
+                "about the joint axis (the link's centre-of-mass inertia diagonal component along the axis += "
+                "joint.armature; mass and centre of mass unchanged), core.urdf.inertia_with_armature, set with "
+                "changeDynamics(localInertiaDiagonal) after loading the URDF (whose importer would zero these "
+                "inertias: they break the triangle inequality). Unlike MuJoCo's armature, which adds to that "
+                "joint's own diagonal of the joint-space mass matrix only, this body inertia also loads the "
+                "parent joints with parallel axes and the floating base",
+    "joint damping": "URDF <dynamics damping> -> PyBullet jointDamping (viscous, applied explicitly by the engine)",
+    "joint friction loss": "URDF friction is not simulated by PyBullet; the default velocity motor is kept with "
+                           "target velocity 0 and max force = frictionloss (constraint-based Coulomb friction, "
+                           "PyBullet's documented way; MuJoCo frictionloss is also a constraint)",
+    "joint limits": "URDF limits -> PyBullet joint-limit constraints",
+    "restitution": "Newton-style coefficient: combined = product of the bodies' values, zero below "
+                   f"{RESTITUTION_VELOCITY_THRESHOLD} m/s; ball contacts are hard and free of speculative-gap and "
+                   "ERP velocity (contactProcessingThreshold 0, contactStiffness 1 / contactDamping 1e6), so the "
+                   "coefficient is scene.ball.restitution itself (MuJoCo: an under-damped soft contact)",
+    "friction combination": "product of the two bodies' lateral friction; a separate static plane for the ball "
+                            "gives robot-floor, ball-floor and ball-robot friction as in the MJCF",
+    "rolling friction": "engine rollingFriction/spinningFriction 0; rolling resistance is core/turf.py's "
+                        "force/torque applied with applyExternalForce/Torque (WORLD_FRAME, ball COM)",
+    "contact model": "hard velocity-level LCP (sequential impulse) with ERP position correction; "
+                     "MuJoCo: soft convex contact",
+    "capsule": "native capsule",
+    "linear/angular body damping": "set to 0 (PyBullet default 0.04)",
+}
+
+
+def _quat_to_mat(q: np.ndarray) -> np.ndarray:
+    w, x, y, z = q
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
+class PybulletBackend(Backend):
+    name = "pybullet"
+    extra = "pybullet"
+
+    @classmethod
+    def engine_version(cls) -> str:
+        import pybullet
+        from importlib.metadata import PackageNotFoundError, version
+        try:
+            return version("pybullet")
+        except PackageNotFoundError:  # pragma: no cover - built from source
+            return str(pybullet.getAPIVersion())
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._client: int | None = None
+
+    # -- building ------------------------------------------------------------
+    def build(self, scene: Scene) -> None:
+        import pybullet as p
+        self._p = p
+        self.close()
+        self.scene = scene
+        self._client = c = p.connect(p.DIRECT)
+        p.resetSimulation(physicsClientId=c)
+        p.setGravity(0.0, 0.0, -GRAVITY, physicsClientId=c)
+        p.setPhysicsEngineParameter(fixedTimeStep=scene.timestep, numSubSteps=0,
+                                    numSolverIterations=SOLVER_ITERATIONS,
+                                    restitutionVelocityThreshold=RESTITUTION_VELOCITY_THRESHOLD,
+                                    deterministicOverlappingPairs=1, physicsClientId=c)
+        robot = scene.robot
+        self.urdf = robot_urdf(robot)  # the description's inertias; armature is added below (FIDELITY)
+        with tempfile.TemporaryDirectory() as tmp:
+            path = os.path.join(tmp, f"{robot.name}.urdf")
+            with open(path, "w") as fh:
+                fh.write(self.urdf)
+            self.robot_id = rid = p.loadURDF(path, [0.0, 0.0, 1.0], flags=p.URDF_USE_INERTIA_FROM_FILE,
+                                             useFixedBase=False, physicsClientId=c)
+        # Engine indices of the canonical joints; link index == joint index.
+        by_name = {}
+        link_by_name = {robot.links[0].name: -1}
+        for i in range(p.getNumJoints(rid, physicsClientId=c)):
+            info = p.getJointInfo(rid, i, physicsClientId=c)
+            by_name[info[1].decode()] = i
+            link_by_name[info[12].decode()] = i
+        self._j = [by_name[n] for n in JOINT_NAMES]
+        self._links = link_by_name
+        self._feet = [link_by_name[f"{s}_foot"] for s in "lr"]
+        self._com_local = np.asarray(robot.links[0].com, float)  # PyBullet's base frame is the trunk COM
+
+        # Floors: one for the robot, one for the ball (see the module doc).
+        plane = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=c)
+        self.floor_id = p.createMultiBody(0.0, plane, physicsClientId=c)
+        plane2 = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=c)
+        self.ball_floor_id = p.createMultiBody(0.0, plane2, physicsClientId=c)
+        ball = scene.ball
+        sphere = p.createCollisionShape(p.GEOM_SPHERE, radius=ball.radius, physicsClientId=c)
+        self.ball_id = bid = p.createMultiBody(ball.mass, sphere, basePosition=[1.0, 0.0, ball.radius],
+                                               physicsClientId=c)
+        bi = ball.inertia
+        e_ball = ball.restitution  # no calibration needed: see BALL_CONTACT_* above
+
+        common = dict(rollingFriction=0.0, spinningFriction=0.0, physicsClientId=c)
+        p.changeDynamics(self.floor_id, -1, lateralFriction=scene.foot_friction, restitution=0.0, **common)
+        p.changeDynamics(self.ball_floor_id, -1, lateralFriction=1.0, restitution=1.0, **common)
+        p.changeDynamics(bid, -1, mass=ball.mass, localInertiaDiagonal=[bi, bi, bi], lateralFriction=scene.turf.friction,
+                         restitution=e_ball, linearDamping=0.0, angularDamping=0.0,
+                         contactProcessingThreshold=0.0, contactStiffness=BALL_CONTACT_STIFFNESS,
+                         contactDamping=BALL_CONTACT_DAMPING, **common)
+        p.changeDynamics(rid, -1, linearDamping=0.0, angularDamping=0.0, physicsClientId=c)
+        ball_touch = {"l_foot", "r_foot", "l_shank", "r_shank"}
+        for link in robot.links:
+            k = link_by_name[link.name]
+            p.changeDynamics(rid, k, lateralFriction=1.0, restitution=1.0 if link.name in ball_touch else 0.0,
+                             **common)
+            p.changeDynamics(rid, k, maxJointVelocity=MAX_JOINT_VELOCITY, physicsClientId=c)
+            if link.joint is not None:
+                # Armature folded into the link's inertia about its joint axis (FIDELITY). Set here, not
+                # in the URDF: the importer zeroes an inertia that breaks the triangle inequality, as
+                # these do; changeDynamics takes it as given (checked below).
+                p.changeDynamics(rid, k, localInertiaDiagonal=list(inertia_with_armature(link)), physicsClientId=c)
+        for link in robot.links:
+            k = link_by_name[link.name]
+            held = np.asarray(p.getDynamicsInfo(rid, k, physicsClientId=c)[2])
+            if not np.allclose(held, inertia_with_armature(link), rtol=1e-9, atol=0.0):
+                raise RuntimeError(f"PyBullet holds inertia {held} for {link.name}, "
+                                   f"expected {inertia_with_armature(link)}")
+        p.changeDynamics(bid, -1, maxJointVelocity=MAX_JOINT_VELOCITY, physicsClientId=c)  # also caps base speed
+
+        # Who touches whom: robot-ball only at feet and shanks; each floor only its own.
+        for name, k in link_by_name.items():
+            p.setCollisionFilterPair(rid, self.ball_floor_id, k, -1, 0, physicsClientId=c)
+            if name not in ball_touch:
+                p.setCollisionFilterPair(rid, bid, k, -1, 0, physicsClientId=c)
+        p.setCollisionFilterPair(bid, self.floor_id, -1, -1, 0, physicsClientId=c)
+
+        # Joint friction loss as the velocity motor's maximum force (module doc).
+        self._friction = np.array([robot.joint(n).frictionloss for n in JOINT_NAMES])
+        p.setJointMotorControlArray(rid, self._j, p.VELOCITY_CONTROL, targetVelocities=[0.0] * len(self._j),
+                                    forces=self._friction.tolist(), physicsClientId=c)
+        self._n = 0
+
+    def close(self) -> None:
+        if self._client is not None:
+            try:
+                self._p.disconnect(physicsClientId=self._client)
+            except Exception:  # pragma: no cover - already gone
+                pass
+            self._client = None
+
+    def __del__(self):  # pragma: no cover - interpreter shutdown
+        try:
+            self.close()
+        except Exception:
+            pass
+
+    # -- state -----------------------------------------------------------------
+    def reset(self, state: ResetState) -> None:
+        p, c, rid = self._p, self._client, self.robot_id
+        quat = np.asarray(state.base_quat, float)
+        quat = quat / np.linalg.norm(quat)
+        r = _quat_to_mat(quat)
+        com = np.asarray(state.base_pos, float) + r @ self._com_local
+        p.resetBasePositionAndOrientation(rid, com.tolist(), [quat[1], quat[2], quat[3], quat[0]], physicsClientId=c)
+        v = np.zeros(3) if state.base_linvel is None else np.asarray(state.base_linvel, float)
+        p.resetBaseVelocity(rid, v.tolist(), [0.0, 0.0, 0.0], physicsClientId=c)
+        qd = np.zeros(len(self._j)) if state.joint_qd is None else np.asarray(state.joint_qd, float)
+        for k, j in enumerate(self._j):
+            p.resetJointState(rid, j, float(state.joint_q[k]), float(qd[k]), physicsClientId=c)
+        p.resetBasePositionAndOrientation(self.ball_id, np.asarray(state.ball_pos, float).tolist(), [0, 0, 0, 1],
+                                          physicsClientId=c)
+        bv = np.zeros(3) if state.ball_vel is None else np.asarray(state.ball_vel, float)
+        p.resetBaseVelocity(self.ball_id, bv.tolist(), [0.0, 0.0, 0.0], physicsClientId=c)
+        # Re-arm the friction motors (resetJointState leaves them, but be explicit).
+        p.setJointMotorControlArray(rid, self._j, p.VELOCITY_CONTROL, targetVelocities=[0.0] * len(self._j),
+                                    forces=self._friction.tolist(), physicsClientId=c)
+        # Contacts of the reset pose (MuJoCo's reset runs mj_forward, which finds them too).
+        p.performCollisionDetection(physicsClientId=c)
+        self._n = 0
+
+    def joint_state(self):
+        states = self._p.getJointStates(self.robot_id, self._j, physicsClientId=self._client)
+        return np.array([s[0] for s in states]), np.array([s[1] for s in states])
+
+    def place_ball(self, pos, vel=None) -> None:
+        p, c = self._p, self._client
+        p.resetBasePositionAndOrientation(self.ball_id, np.asarray(pos, float).tolist(), [0, 0, 0, 1],
+                                          physicsClientId=c)
+        v = np.zeros(3) if vel is None else np.asarray(vel, float)
+        p.resetBaseVelocity(self.ball_id, v.tolist(), [0.0, 0.0, 0.0], physicsClientId=c)
+
+    def ball_state(self):
+        p, c = self._p, self._client
+        pos, _ = p.getBasePositionAndOrientation(self.ball_id, physicsClientId=c)
+        lin, ang = p.getBaseVelocity(self.ball_id, physicsClientId=c)
+        return np.array(pos), np.array(lin), np.array(ang)
+
+    def step(self, torques, ball_force, ball_torque) -> None:
+        p, c = self._p, self._client
+        p.setJointMotorControlArray(self.robot_id, self._j, p.TORQUE_CONTROL,
+                                    forces=np.asarray(torques, float).tolist(), physicsClientId=c)
+        f = np.asarray(ball_force, float)
+        m = np.asarray(ball_torque, float)
+        if f.any() or m.any():
+            pos, _ = p.getBasePositionAndOrientation(self.ball_id, physicsClientId=c)
+            p.applyExternalForce(self.ball_id, -1, f.tolist(), pos, p.WORLD_FRAME, physicsClientId=c)
+            p.applyExternalTorque(self.ball_id, -1, m.tolist(), p.WORLD_FRAME, physicsClientId=c)
+        p.stepSimulation(physicsClientId=c)
+        self._n += 1
+
+    def _base(self):
+        p, c = self._p, self._client
+        com, q_xyzw = p.getBasePositionAndOrientation(self.robot_id, physicsClientId=c)
+        v_com, w = p.getBaseVelocity(self.robot_id, physicsClientId=c)
+        quat = np.array([q_xyzw[3], q_xyzw[0], q_xyzw[1], q_xyzw[2]])
+        r = _quat_to_mat(quat)
+        arm = r @ self._com_local
+        w = np.array(w)
+        return np.array(com) - arm, quat, np.array(v_com) - np.cross(w, arm), r.T @ w
+
+    def foot_contacts(self) -> np.ndarray:
+        p, c = self._p, self._client
+        out = np.zeros(2, bool)
+        for k, link in enumerate(self._feet):
+            pts = p.getContactPoints(self.robot_id, self.floor_id, link, -1, physicsClientId=c)
+            out[k] = any(pt[8] <= FOOT_CONTACT_DISTANCE for pt in pts)
+        return out
+
+    def observe(self) -> Observation:
+        pos, quat, v, gyro = self._base()
+        q, qd = self.joint_state()
+        bp, bv, bw = self.ball_state()
+        return Observation(t=self._n * self.scene.timestep, joint_q=q, joint_qd=qd, base_pos=pos, base_quat=quat, base_linvel=v,
+                           gyro=gyro, ball_pos=bp, ball_vel=bv, ball_angvel=bw, foot_contact=self.foot_contacts())
+
+    def total_mass(self) -> float:
+        """Robot mass as PyBullet holds it (base + links), for tests."""
+        p, c = self._p, self._client
+        return sum(p.getDynamicsInfo(self.robot_id, k, physicsClientId=c)[0] for k in self._links.values())
+
+    def ball_mass(self) -> float:
+        return self._p.getDynamicsInfo(self.ball_id, -1, physicsClientId=self._client)[0]
+
+
+__all__ = ["FIDELITY", "PybulletBackend"]
