@@ -195,6 +195,23 @@ def plot_placement_heatmaps(df, out: Path, value: str = "ball_distance_m", label
     return out
 
 
+def mjx_section(directory: Path, df) -> list[str]:
+    """MJX's speed settings (they trade accuracy for speed, so every report shows them)."""
+    if "mjx" not in set(df.backend):
+        return []
+    import json
+    settings, source = None, "run.json"
+    run_json = directory / "run.json"
+    if run_json.exists():
+        settings = json.loads(run_json.read_text()).get("backend_settings", {}).get("mjx")
+    if settings is None:
+        from .backends.mjx_backend import MjxOptions
+        settings, source = MjxOptions().settings(), "MjxOptions defaults (this run's run.json predates recording them)"
+    rows = [f"| {k} | {v} |" for k, v in settings.items()]
+    return ["## MJX settings", "", f"From {source}. docs/mjx.md says what each one does.", "",
+            "| setting | value |", "|---|---|", *rows, ""]
+
+
 # --- the report -----------------------------------------------------------------------
 FIDELITY_NOTE = """| what | MuJoCo / MJX | PyBullet | DART |
 |---|---|---|---|
@@ -249,6 +266,7 @@ def write_report(directory: Path, title: str | None = None) -> Path:
         lines.append("")
     if len(walks):
         lines += ["## Walking", "", *walk_table(walks), ""]
+    lines += mjx_section(directory, df)
     lines += ["## Engine cost", "", *cost_table(df), "",
               "## Engine fidelity", "", FIDELITY_NOTE,
               "## Known limitations", "",

@@ -89,6 +89,12 @@ def _run_cell(sc: Scenario, cell: Cell) -> TrialRow:
                         distance_travelled_m=NAN)
 
 
+def _is_batched(name: str) -> bool:
+    from .backends.registry import backend_info, _load
+    info = backend_info(name)
+    return info.available and getattr(_load(info.target), "batched", False)
+
+
 def _worker(args):
     sc, cell, stamp = args
     return run_cell(sc, cell, stamp)
@@ -136,9 +142,22 @@ def run(sc: Scenario, backends: list[str], trials: int, jobs: int, out_dir: Path
             append_row(csv_path, row)
         bar.update(1)
 
+    # Backends that batch trials on one device (MJX) run their cells themselves,
+    # yielding rows chunk by chunk; every other backend runs a cell per process.
+    batched = [c for c in todo if _is_batched(c.backend)]
+    todo = [c for c in todo if not _is_batched(c.backend)]
     jobs = max(1, min(jobs, len(todo))) if todo else 1
     try:
-        if jobs == 1:
+        for name in sorted({c.backend for c in batched}):
+            be = _backend(name, sc)
+            if out_dir is not None and hasattr(be, "settings"):  # e.g. MJX's speed settings, for the report
+                meta.setdefault("backend_settings", {})[name] = be.settings()
+                write_run_json(out_dir / "run.json", dict(meta, status="running"))
+            for row in be.run_cells(sc, [c for c in batched if c.backend == name], stamp):
+                finish(row)
+        if not todo:
+            pass
+        elif jobs == 1:
             for c in todo:
                 finish(run_cell(sc, c, stamp))
         else:
