@@ -182,76 +182,72 @@ def main(argv=None) -> int:
     return 0
 
 
-def _cpu_kick_reference(a, raw_steps: int) -> dict:
-    """The same kick trials with kickbench.kick_trial.run_kick on CPU MuJoCo, one core."""
+def _on_one_core(build, trials, raw_steps: int) -> dict:
+    """CPU MuJoCo on one core (this thread pinned): raw mj_step from the first trial's
+    initial state, then `trials` closed-loop runs. build() -> (backend, reset_state);
+    trials(backend) yields (simulated s, wall s) per trial."""
     import mujoco
-    from kickbench.backends.mujoco_backend import MujocoBackend
-    from kickbench.kick_trial import run_kick
-    from kickbench.sim import initial_state
-    from kickbench.trials import scene_for
-    from kickbench.runner import trial_seed
-    sc, ctrl, plans, _, duration, k = _kick_batch(a.kicks, max(1, a.cpu_trials))
     old = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
     core = min(old) if old else -1
     if old:
         os.sched_setaffinity(0, {core})
     try:
-        be = MujocoBackend()
-        be.build(scene_for(sc))
-        one = type(plans)(*(np.asarray(x)[0] for x in plans))
-        be.reset(initial_state(ctrl, one, (3.0, 0.0, 0.11)))
+        be, state = build()
+        be.reset(state)
         n = min(raw_steps, 20000)
         t = time.perf_counter()
         for _ in range(n):
             mujoco.mj_step(be.model, be.data)
         raw = n / (time.perf_counter() - t)
-        ci = len(sc.walks) + [x.name for x in sc.kicks].index(k.name)
-        steps, wall, simt = 0, 0.0, 0.0
-        for p in range(max(1, a.cpu_trials)):
-            r = run_kick(be, sc, k, p, 0, trial_seed(sc, ci, p, 0), controller=ctrl)
-            steps += int(round(r.sim_time_s / sc.timestep))
-            wall += r.wall_time_s
-            simt += r.sim_time_s
+        runs = list(trials(be))
     finally:
         if old:
             os.sched_setaffinity(0, old)
-    return dict(core=core, raw_steps_per_s=raw, loop_steps_per_s=steps / wall, trials_per_s=a.cpu_trials / wall,
-                loop_realtime=simt / wall)
+    simt = sum(r[0] for r in runs)
+    wall = sum(r[1] for r in runs)
+    return dict(core=core, raw_steps_per_s=raw, loop_steps_per_s=simt / be.timestep / wall,
+                trials_per_s=len(runs) / wall, loop_realtime=simt / wall)
+
+
+def _cpu_kick_reference(a, raw_steps: int) -> dict:
+    """The same kick trials with kickbench.kick_trial.run_kick on CPU MuJoCo, one core."""
+    from kickbench.backends.mujoco_backend import MujocoBackend
+    from kickbench.kick_trial import run_kick
+    from kickbench.runner import trial_seed
+    from kickbench.sim import initial_state
+    from kickbench.trials import scene_for
+    sc, ctrl, plans, _, _, k = _kick_batch(a.kicks, max(1, a.cpu_trials))
+    ci = len(sc.walks) + [x.name for x in sc.kicks].index(k.name)
+
+    def build():
+        be = MujocoBackend()
+        be.build(scene_for(sc))
+        return be, initial_state(ctrl, type(plans)(*(np.asarray(x)[0] for x in plans)), (3.0, 0.0, 0.11))
+
+    def trials(be):
+        for p in range(max(1, a.cpu_trials)):
+            r = run_kick(be, sc, k, p, 0, trial_seed(sc, ci, p, 0), controller=ctrl)
+            yield r.sim_time_s, r.wall_time_s
+    return _on_one_core(build, trials, raw_steps)
 
 
 def _cpu_reference(a, scene, ctrl, raw_steps: int) -> dict:
-    """mj_step and the numpy closed loop on one core (this thread pinned)."""
-    import mujoco
+    """mj_step and the numpy closed loop of kickbench.sim.simulate on one core."""
     from kickbench.backends.mujoco_backend import MujocoBackend
-    from kickbench.sim import simulate
+    from kickbench.sim import initial_state, simulate
     plans = _plans(max(1, a.cpu_trials))
     one = lambda i: type(plans)(*(np.asarray(x)[i] for x in plans))  # noqa: E731
-    old = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
-    core = min(old) if old else -1
-    if old:
-        os.sched_setaffinity(0, {core})
-    try:
+
+    def build():
         be = MujocoBackend()
         be.build(scene)
-        from kickbench.sim import initial_state
-        be.reset(initial_state(ctrl, one(0), (3.0, 0.0, 0.11)))
-        m, d = be.model, be.data
-        n = min(raw_steps, 20000)
-        t = time.perf_counter()
-        for _ in range(n):
-            mujoco.mj_step(m, d)
-        raw = n / (time.perf_counter() - t)
-        steps, wall, simt = 0, 0.0, 0.0
+        return be, initial_state(ctrl, one(0), (3.0, 0.0, 0.11))
+
+    def trials(be):
         for i in range(max(1, a.cpu_trials)):
             r = simulate(be, ctrl, one(i), a.duration, ball_pos=(3.0, 0.0, 0.11))
-            steps += int(round(r.sim_time / scene.timestep))
-            wall += r.wall_time
-            simt += r.sim_time
-    finally:
-        if old:
-            os.sched_setaffinity(0, old)
-    return dict(core=core, raw_steps_per_s=raw, loop_steps_per_s=steps / wall, trials_per_s=a.cpu_trials / wall,
-                loop_realtime=simt / wall)
+            yield r.sim_time, r.wall_time
+    return _on_one_core(build, trials, raw_steps)
 
 
 if __name__ == "__main__":
