@@ -30,8 +30,9 @@ def main():
     row, trace, setup = run_kick(be, sc, kick, 0, 0, 0, controller=ctrl, trace=True)
     out = Path(args.out)
     mi = setup.mi
-    title = (f"Max-impulse kick on MuJoCo: theta_k={mi.theta_k:.2f} rad, omega_k={mi.omega_k:.2f} rad/s, "
-             f"alpha_k={mi.alpha_k:.1f} rad/s^2, t_k={mi.t_k:.2f} s; ball {row.ball_distance_m:.2f} m")
+    title = (f"Max-impulse kick on MuJoCo (Eqs. 1-9 as written), ball {row.ball_distance_m:.2f} m\n"
+             f"theta_k = {mi.theta_k:.2f} rad, omega_k = {mi.omega_k:.2f} rad/s, alpha_k = {mi.alpha_k:.1f} rad/s^2, "
+             f"t_k = {mi.t_k:.2f} s")
     print(leg_angle_plot(trace, setup, out / "leg_angle.png", title=title))
     if not args.no_film:
         from kickbench.render import filmstrip
