@@ -6,6 +6,7 @@ The controller never sees engine indices.
 """
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import ClassVar, NamedTuple
@@ -98,8 +99,9 @@ class Backend(ABC):
     def turf_wrench(self) -> tuple[np.ndarray, np.ndarray]:
         pos, vel, angvel = self.ball_state()
         b = self.scene.ball
-        if pos[2] > b.radius + turf.CONTACT_SLACK or (abs(vel[0]) + abs(vel[1]) + abs(angvel[0]) + abs(angvel[1])) < 1e-9:
-            return _ZERO3, _ZERO3
+        if pos[2] > b.radius + turf.CONTACT_SLACK or (
+                math.hypot(vel[0], vel[1]) < turf.AT_REST and math.hypot(angvel[0], angvel[1]) * b.radius < turf.AT_REST):
+            return _ZERO3, _ZERO3  # in the air or at rest: the turf model gives exactly zero
         return turf.rolling_resistance(np, pos, vel, angvel, b.radius, b.mass, b.inertia,
                                        self.scene.turf.rolling_deceleration)
 

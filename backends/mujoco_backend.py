@@ -6,7 +6,7 @@ import numpy as np
 from ..core.mjcf import scene_mjcf
 from ..core.robot import JOINT_NAMES, Scene
 from ..core.servo import ServoParams, servo_torque
-from ..core.turf import CONTACT_SLACK
+from ..core.turf import AT_REST, CONTACT_SLACK
 from .base import Backend, Observation, ResetState
 
 
@@ -104,17 +104,20 @@ class MujocoBackend(Backend):
 
     def run_servo(self, q_ref: np.ndarray, servo: ServoParams, n_steps: int) -> None:
         # Same computation as Backend.run_servo (core.servo.servo_torque), on views
-        # of MuJoCo's arrays; the turf wrench is skipped while the ball is at rest
-        # or in the air, where it is exactly zero.
+        # of MuJoCo's arrays; the turf wrench is skipped where core.turf gives exactly
+        # zero: the ball in the air, or at rest (horizontal velocity and spin below
+        # AT_REST; this component-wise test is a superset of turf_wrench's own check).
         kp, kd, stall, no_load = servo.as_tuple()
         m, d, mj_step = self.model, self.data, self._mj.mj_step
         qs, ds = self._q, self._d
-        bz, bv = self._ball_q + 2, slice(self._ball_d, self._ball_d + 6)
+        bz = self._ball_q + 2
+        bv = np.array([self._ball_d, self._ball_d + 1, self._ball_d + 3, self._ball_d + 4, self._ball_d + 5])
         touch = self.scene.ball.radius + CONTACT_SLACK
+        rmax = max(1.0, self.scene.ball.radius)  # spin x radius vs speed: bound both by one test
         xfrc = d.xfrc_applied[self._ball_body]
         for _ in range(n_steps):
             d.qfrc_applied[ds] = servo_torque(np, q_ref, d.qpos[qs], d.qvel[ds], kp, kd, stall, no_load)
-            if d.qpos[bz] <= touch and np.abs(d.qvel[bv]).max() > 1e-9:
+            if d.qpos[bz] <= touch and np.abs(d.qvel[bv]).max() * rmax >= AT_REST:
                 f, t = self.turf_wrench()
                 xfrc[:3] = f
                 xfrc[3:] = t

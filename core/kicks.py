@@ -234,6 +234,8 @@ def waveform_offset(xp, param, tau):
 
 def swing_offset(xp, kind, param, tau):
     """(dx, dz, dknee) of the kick step's swing foot at time tau since the step started."""
+    if xp is np and int(kind) == NONE:  # numpy only: skip the kick maths on ordinary steps
+        return 0.0 * tau, 0.0 * tau, 0.0 * tau
     theta, _ = max_impulse_angle(xp, param, tau - param[0])
     r = param[11]
     mi_dx, mi_dz, mi_knee = r * xp.sin(theta), r * (1.0 - xp.cos(theta)), param[12] * theta

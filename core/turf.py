@@ -12,6 +12,7 @@ import numpy as np
 
 CONTACT_SLACK = 0.005  # m above the radius that still counts as touching
 SPEED_EPS = 0.02  # m/s: below this the resistance fades linearly (no chatter at rest)
+AT_REST = 1e-3  # m/s (and rad/s x radius): slower than this the ball is at rest and gets no wrench
 
 
 def rolling_resistance(xp, pos, vel, angvel, radius, mass, inertia, decel):
@@ -21,13 +22,15 @@ def rolling_resistance(xp, pos, vel, angvel, radius, mass, inertia, decel):
     speed = xp.sqrt(vh[0] ** 2 + vh[1] ** 2)
     fade = xp.clip(speed / SPEED_EPS, 0.0, 1.0)
     direction = vh / xp.maximum(speed, 1e-9)
-    gain = xp.where(touching, fade, 0.0)
+    spin_speed = xp.sqrt(angvel[0] ** 2 + angvel[1] ** 2) * radius
+    moving = (speed >= AT_REST) | (spin_speed >= AT_REST)
+    gain = xp.where(touching & moving, fade, 0.0)
     force = -mass * decel * gain * direction
     # Rolling axis for motion along d on the ground is z x d.
     roll_axis = xp.stack([-direction[1], direction[0], 0.0 * direction[0]])
     spin = angvel @ roll_axis
     spin_fade = xp.clip(xp.abs(spin) * radius / SPEED_EPS, 0.0, 1.0)
-    torque = -inertia * decel / radius * xp.where(touching, spin_fade, 0.0) * xp.sign(spin) * roll_axis
+    torque = -inertia * decel / radius * xp.where(touching & moving, spin_fade, 0.0) * xp.sign(spin) * roll_axis
     return force, torque
 
 
