@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..core.kinematics import quat_to_mat
 from ..core.robot import JOINT_NAMES, Scene
 from ..core.urdf import GeomFrame, geom_frame, inertia_with_armature
 from .base import Backend, Observation, ResetState
@@ -84,11 +85,6 @@ def _mat_to_quat(r: np.ndarray) -> np.ndarray:
     return q if q[0] >= 0.0 else -q
 
 
-def _quat_to_mat(q: np.ndarray) -> np.ndarray:
-    w, x, y, z = q
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
 
 
 class DartBackend(Backend):
@@ -246,7 +242,7 @@ class DartBackend(Backend):
         quat = np.asarray(state.base_quat, float)
         quat = quat / np.linalg.norm(quat)
         q = np.zeros(self._n_dofs)
-        q[:6] = self._dart.dynamics.FreeJoint.convertToPositions(self._iso(state.base_pos, _quat_to_mat(quat)))
+        q[:6] = self._dart.dynamics.FreeJoint.convertToPositions(self._iso(state.base_pos, quat_to_mat(np, quat)))
         q[self._dofs] = state.joint_q
         skel.setPositions(q)
         qd = np.zeros(self._n_dofs)

@@ -40,6 +40,7 @@ import numpy as np
 from ..core import turf
 from ..core.controller import Controller, CtrlState, Obs
 from ..core.gait import Plan
+from ..core.kinematics import quat_to_mat
 from ..core.mjcf import BALL_CONTACT_GEOMS, scene_mjcf
 from ..core.kinematics import hip_point, leg_fk
 from ..core.robot import ANKLE_TO_SOLE, FOOT_HEIGHT, FOOT_TIP_X, JOINT_NAMES, LEG_JOINTS, Scene
@@ -133,13 +134,6 @@ FAST = MjxOptions()  # the default set
 REFERENCE_LIKE = MjxOptions(iterations=50, ls_iterations=50, integrator="implicitfast")
 
 
-def _quat_to_mat(xp, q):
-    w, x, y, z = q[0], q[1], q[2], q[3]
-    return xp.stack([
-        xp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)]),
-        xp.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)]),
-        xp.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]),
-    ])
 
 
 # --------------------------------------------------------------------------- results
@@ -346,7 +340,7 @@ class MjxBackend(Backend):
             tau = servo_torque(jnp, q_ref, q, qd, kp, kd, stall, no_load)
             bpos = d.qpos[bq:bq + 3]
             bvel = d.qvel[bd:bd + 3]
-            bw = _quat_to_mat(jnp, d.qpos[bq + 3:bq + 7]) @ d.qvel[bd + 3:bd + 6]
+            bw = quat_to_mat(jnp, d.qpos[bq + 3:bq + 7]) @ d.qvel[bd + 3:bd + 6]
             f, m = turf.rolling_resistance(jnp, bpos, bvel, bw, b.radius, b.mass, b.inertia,
                                            t.rolling_deceleration)
             qfrc = jnp.zeros(nv, d.qvel.dtype).at[dadr].set(tau)
@@ -411,7 +405,7 @@ class MjxBackend(Backend):
         def foot_tip(qpos, side):
             """World foot-tip point of leg `side` (0 left, 1 right) from the measured
             base pose and joint angles (as kickbench.kick_trial.measured_foot)."""
-            r_base = _quat_to_mat(jnp, qpos[rq + 3:rq + 7])
+            r_base = quat_to_mat(jnp, qpos[rq + 3:rq + 7])
             tips = []
             for k in range(2):
                 ankle, r_foot = leg_fk(jnp, qpos[legs[k]])
@@ -754,7 +748,7 @@ class MjxBackend(Backend):
         qpos, qvel = np.asarray(self._d.qpos, float), np.asarray(self._d.qvel, float)
         bq, bd = self._ball_q, self._ball_d
         return qpos[bq:bq + 3].copy(), qvel[bd:bd + 3].copy(), \
-            _quat_to_mat(np, qpos[bq + 3:bq + 7]) @ qvel[bd + 3:bd + 6]
+            quat_to_mat(np, qpos[bq + 3:bq + 7]) @ qvel[bd + 3:bd + 6]
 
     def step(self, torques, ball_force, ball_torque) -> None:
         """One physics step (one jitted call: slow, for checks; use simulate_batch)."""

@@ -4,17 +4,13 @@ from __future__ import annotations
 import numpy as np
 
 from ..core.mjcf import scene_mjcf
+from ..core.kinematics import quat_to_mat
 from ..core.robot import JOINT_NAMES, Scene
 from ..core.servo import ServoParams, servo_torque
 from ..core.turf import AT_REST, CONTACT_SLACK
 from .base import Backend, Observation, ResetState
 
 
-def _quat_to_mat(q: np.ndarray) -> np.ndarray:
-    w, x, y, z = q
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
 
 
 FIDELITY: dict[str, str] = {
@@ -93,7 +89,7 @@ class MujocoBackend(Backend):
         quat = d.qpos[self._ball_q + 3:self._ball_q + 7]
         w_local = d.qvel[self._ball_d + 3:self._ball_d + 6]
         return (d.qpos[self._ball_q:self._ball_q + 3].copy(), d.qvel[self._ball_d:self._ball_d + 3].copy(),
-                _quat_to_mat(quat) @ w_local)
+                quat_to_mat(np, quat) @ w_local)
 
     def step(self, torques, ball_force, ball_torque) -> None:
         d = self.data

@@ -33,6 +33,7 @@ import tempfile
 
 import numpy as np
 
+from ..core.kinematics import quat_to_mat
 from ..core.robot import JOINT_NAMES, Scene
 from ..core.urdf import inertia_with_armature, robot_urdf
 from .base import Backend, Observation, ResetState
@@ -85,11 +86,6 @@ FIDELITY: dict[str, str] = {
 }
 
 
-def _quat_to_mat(q: np.ndarray) -> np.ndarray:
-    w, x, y, z = q
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
 
 
 class PybulletBackend(Backend):
@@ -213,7 +209,7 @@ class PybulletBackend(Backend):
         p, c, rid = self._p, self._client, self.robot_id
         quat = np.asarray(state.base_quat, float)
         quat = quat / np.linalg.norm(quat)
-        r = _quat_to_mat(quat)
+        r = quat_to_mat(np, quat)
         com = np.asarray(state.base_pos, float) + r @ self._com_local
         p.resetBasePositionAndOrientation(rid, com.tolist(), [quat[1], quat[2], quat[3], quat[0]], physicsClientId=c)
         v = np.zeros(3) if state.base_linvel is None else np.asarray(state.base_linvel, float)
@@ -267,7 +263,7 @@ class PybulletBackend(Backend):
         com, q_xyzw = p.getBasePositionAndOrientation(self.robot_id, physicsClientId=c)
         v_com, w = p.getBaseVelocity(self.robot_id, physicsClientId=c)
         quat = np.array([q_xyzw[3], q_xyzw[0], q_xyzw[1], q_xyzw[2]])
-        r = _quat_to_mat(quat)
+        r = quat_to_mat(np, quat)
         arm = r @ self._com_local
         w = np.array(w)
         return np.array(com) - arm, quat, np.array(v_com) - np.cross(w, arm), r.T @ w

@@ -1,19 +1,17 @@
-"""Engine contact parameters calibrated against the description's restitution.
+"""MuJoCo's ball contact parameters for a restitution coefficient.
 
-MuJoCo: bounce comes from an under-damped contact with solref = (timeconst,
-dampratio). For a linear spring-damper e = exp(-zeta pi / sqrt(1 - zeta^2));
-MuJoCo's solimp makes the real contact slightly different, so the dampratio is
-corrected by a drop test (tools/calibrate_restitution.py writes the table;
-tests/test_ball_turf.py checks the rebound).
+MuJoCo has no restitution coefficient: bounce comes from an under-damped soft
+contact, solref = (timeconst, dampratio). The dampratio comes from the linear
+spring-damper relation e = exp(-zeta pi / sqrt(1 - zeta^2)); the drop test in
+tests/test_conformance.py measures what it gives: e = 0.59 for e = 0.6 at most
+impact phases (up to 0.94 for impacts that begin just after a step boundary),
+recorded in docs/backends.md.
 """
 from __future__ import annotations
 
 import math
 
-MUJOCO_BALL_TIMECONST = 0.01  # s; stiff enough for a 0.43 kg ball, > 2 timesteps
-
-# restitution -> dampratio measured by tools/calibrate_restitution.py (drop from 1 m)
-MUJOCO_BALL_DAMPRATIO: dict[float, float] = {}
+MUJOCO_BALL_TIMECONST = 0.01  # s: 5 physics steps, stiff enough for a 0.43 kg ball
 
 
 def spring_damper_dampratio(e: float) -> float:
@@ -24,5 +22,4 @@ def spring_damper_dampratio(e: float) -> float:
 
 
 def mujoco_ball_solref(e: float) -> tuple[float, float]:
-    key = round(e, 3)
-    return (MUJOCO_BALL_TIMECONST, MUJOCO_BALL_DAMPRATIO.get(key, spring_damper_dampratio(e)))
+    return (MUJOCO_BALL_TIMECONST, spring_damper_dampratio(e))

@@ -30,6 +30,14 @@ def rot_z(xp, a):
     return xp.asarray([[c, -s, 0.0 * c], [s, c, 0.0 * c], [0.0 * c, 0.0 * c, 1.0 + 0.0 * c]])
 
 
+def quat_to_mat(xp, q):
+    """Rotation matrix of a unit quaternion (w, x, y, z)."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    return xp.asarray([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                       [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                       [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
 def hip_point(side: str) -> np.ndarray:
     """Hip point in the trunk frame."""
     return np.array([0.0, HIP_Y if side == "left" else -HIP_Y, -HIP_DROP])

@@ -59,7 +59,7 @@ def _body_xml(robot: Robot, link: Link, friction: float, indent: str, fixed_base
 
 def ball_solref(scene: Scene) -> tuple[float, float]:
     """MuJoCo has no restitution coefficient: bounce comes from an under-damped
-    contact (timeconst, dampratio), calibrated with a drop test (core/calibration.py)."""
+    contact (timeconst, dampratio) from the spring-damper relation (core/calibration.py)."""
     from .calibration import mujoco_ball_solref
     return mujoco_ball_solref(scene.ball.restitution)
 

@@ -278,7 +278,7 @@ class Ball:
 
     radius: float = 0.11
     mass: float = 0.43
-    restitution: float = 0.6  # ball-turf, normal; calibrated per engine with a drop test
+    restitution: float = 0.6  # ball-turf, normal; each engine is checked against it by a drop test
 
     @property
     def inertia(self) -> float:

@@ -11,7 +11,7 @@ import numpy as np
 from .core import kicks
 from .core.controller import Controller
 from .core.gait import LEFT, RIGHT, Plan, foot_poses, plan_steps
-from .core.kinematics import hip_point, leg_fk
+from .core.kinematics import hip_point, leg_fk, quat_to_mat
 from .core.robot import ANKLE_TO_SOLE, FOOT_HEIGHT, FOOT_LENGTH, FOOT_TIP_X, FOOT_X_OFFSET, JOINT_NAMES, LEG_JOINTS
 from .core.turf import CONTACT_SLACK
 from .kick_scenario import KickApproach, KickGait, Placements
@@ -114,17 +114,12 @@ def _leg(side: int):
     return np.array([JOINT_NAMES.index(f"{p}_{j}") for j in LEG_JOINTS])
 
 
-def _quat_mat(q):
-    w, x, y, z = q
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
 
 
 def measured_foot(obs, side: int):
     """World ankle point and foot-tip point of the kicking foot, from the measured
     base pose and joint angles (FK of the description: engine-neutral)."""
-    r_base = _quat_mat(obs.base_quat)
+    r_base = quat_to_mat(np, obs.base_quat)
     ankle, r_foot = leg_fk(np, obs.joint_q[_leg(side)])
     hip = hip_point("left" if side == LEFT else "right")
     ankle_w = obs.base_pos + r_base @ (hip + ankle)
