@@ -14,7 +14,7 @@ import numpy as np
 
 from . import kicks
 from .gait import GaitConfig, Plan, foot_poses, preview_gains, preview_update, swing_phase, zmp_reference
-from .kinematics import center_of_mass, hip_point, leg_fk, leg_ik, rot_y, rot_z
+from .kinematics import center_of_mass, hip_point, leg_ik, rot_y, rot_z
 from .robot import ADULT135, ANKLE_TO_SOLE, FOOT_X_OFFSET, HIP_DROP, JOINT_NAMES, LEG_JOINTS, Robot
 
 N_JOINTS = len(JOINT_NAMES)
@@ -194,8 +194,3 @@ def _scatter(xp, idx: np.ndarray, values):
     m = np.zeros((N_JOINTS, len(idx)))
     m[idx, np.arange(len(idx))] = 1.0
     return xp.asarray(m) @ values
-
-
-def leg_pose_check(q6) -> tuple[np.ndarray, np.ndarray]:
-    """FK of one leg (numpy), for tests and plots."""
-    return leg_fk(np, np.asarray(q6))

@@ -310,22 +310,6 @@ class Scene:
         return replace(self, turf=replace(self.turf, **kw))
 
 
-def link_world_inertia_about(robot: Robot, names: list[str], origins: dict[str, np.ndarray],
-                             point: np.ndarray, axis: np.ndarray) -> float:
-    """Composite inertia of `names` about the line through `point` along `axis`.
-    `origins` gives each link frame's world position (frames parallel to world)."""
-    axis = np.asarray(axis, float) / np.linalg.norm(axis)
-    total = 0.0
-    for name in names:
-        link = robot.link(name)
-        c = origins[name] + np.asarray(link.com)
-        r = c - point
-        d2 = float(r @ r - (r @ axis) ** 2)
-        i_axis = float(np.asarray(link.inertia) @ (axis * axis))
-        total += i_axis + link.mass * d2
-    return total
-
-
 __all__ = [
     "ADULT135", "Ball", "Geom", "Joint", "JOINT_NAMES", "LEG_JOINTS", "Link", "N_JOINTS",
     "Robot", "Scene", "Turf", "joint_index", "leg_joint_indices",

@@ -278,6 +278,9 @@ def write_report(directory: Path, title: str | None = None) -> Path:
               "on a real pitch; the ball-foot contact uses the same contact parameters.",
               "- The ball is placed x_b ahead of the kicking foot's measured tip when the kick step begins, as a "
               "robot that has approached the ball would see it; placement noise is added then.",
+              "- After a fall, CPU backends keep simulating and measure the ball where it stops; MJX freezes the "
+              "trial's outcome (ball included) at the fall tick. MJX rows have no launch elevation or peak foot "
+              "speed. No trial in the shipped reports fell, so their distances are unaffected.",
               ""]
     out = directory / "report.md"
     out.write_text("\n".join(lines))

@@ -144,8 +144,9 @@ def run(sc: Scenario, backends: list[str], trials: int, jobs: int, out_dir: Path
 
     # Backends that batch trials on one device (MJX) run their cells themselves,
     # yielding rows chunk by chunk; every other backend runs a cell per process.
-    batched = [c for c in todo if _is_batched(c.backend)]
-    todo = [c for c in todo if not _is_batched(c.backend)]
+    batching = {b: _is_batched(b) for b in {c.backend for c in todo}}  # one registry look-up per backend
+    batched = [c for c in todo if batching[c.backend]]
+    todo = [c for c in todo if not batching[c.backend]]
     jobs = max(1, min(jobs, len(todo))) if todo else 1
     try:
         for name in sorted({c.backend for c in batched}):
@@ -155,12 +156,10 @@ def run(sc: Scenario, backends: list[str], trials: int, jobs: int, out_dir: Path
                 write_run_json(out_dir / "run.json", dict(meta, status="running"))
             for row in be.run_cells(sc, [c for c in batched if c.backend == name], stamp):
                 finish(row)
-        if not todo:
-            pass
-        elif jobs == 1:
+        if todo and jobs == 1:
             for c in todo:
                 finish(run_cell(sc, c, stamp))
-        else:
+        elif todo:
             with ProcessPoolExecutor(max_workers=jobs) as pool:
                 futures = [pool.submit(_worker, (sc, c, stamp)) for c in todo]
                 for f in as_completed(futures):

@@ -7,11 +7,10 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
-from .core.robot import NO_LOAD_SPEED
 
 
 class ScenarioError(ValueError):
@@ -63,7 +62,6 @@ class Scenario:
     kicks: tuple[Any, ...] = ()  # kick approaches, see kickbench.kick_scenario
     placements: Any = None
     kick_gait: Any = None
-    extra: dict = field(default_factory=dict)
 
 
 # --- validation helpers -----------------------------------------------------------
@@ -234,5 +232,3 @@ def parse(data: dict, path: str = "<scenario>") -> Scenario:
                     seed=seed, timestep=timestep, gait=gait, ball=ball, turf=turf, walks=tuple(walks),
                     kicks=tuple(kicks), placements=placements, kick_gait=kick_gait)
 
-
-MAX_OMEGA = NO_LOAD_SPEED
