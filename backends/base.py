@@ -27,6 +27,8 @@ class ResetState:
     ball_vel: np.ndarray | None = None
     joint_qd: np.ndarray | None = None
     base_linvel: np.ndarray | None = None
+    striker_pos: np.ndarray | None = None  # (3,) world, centre of scene.striker; None: parked at STRIKER_PARK
+    striker_vel: np.ndarray | None = None  # (3,) world; None: at rest
 
 
 class Observation(NamedTuple):
@@ -78,6 +80,14 @@ class Backend(ABC):
     @abstractmethod
     def ball_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(position, linear velocity, angular velocity), world frame."""
+
+    def striker_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """(position, linear velocity) of the striker's centre, world frame."""
+        raise NotImplementedError(f"{self.name}: no striker support")
+
+    def _require_striker(self) -> None:
+        if self.scene is None or self.scene.striker is None:
+            raise ValueError(f"{self.name}: the scene has no striker (build it with Scene(striker=Striker(...)))")
 
     @abstractmethod
     def step(self, torques: np.ndarray, ball_force: np.ndarray, ball_torque: np.ndarray) -> None:

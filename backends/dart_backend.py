@@ -32,7 +32,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..core.kinematics import quat_to_mat
-from ..core.robot import JOINT_NAMES, Scene
+from ..core.robot import JOINT_NAMES, STRIKER_PARK, Scene
 from ..core.urdf import GeomFrame, geom_frame, inertia_with_armature
 from .base import Backend, Observation, ResetState
 
@@ -208,6 +208,22 @@ class DartBackend(Backend):
             floors[fname] = fbody
         self._floor, self._ball_floor = floors["floor"], floors["ball_floor"]
 
+        # Striker (strike test): a free box with the feet's materials (friction BIG_FRICTION, restitution
+        # 1, so the pair gets the ball's friction and restitution), blacklisted against all but the ball.
+        self.striker_skel = self._striker = self._striker_joint = None
+        if scene.striker is not None:
+            st = scene.striker
+            sskel = dyn.Skeleton("striker")
+            sjoint, sbody = sskel.createFreeJointAndBodyNodePair()
+            sjoint.setName("striker_root")
+            sbody.setName("striker")
+            sbody.setInertia(dyn.Inertia(st.mass, np.zeros(3), np.diag(np.asarray(st.inertia, float))))
+            self._shape(sbody, GeomFrame("striker", "box", tuple(2.0 * h for h in st.half_extents), np.zeros(3),
+                                         np.eye(3), True), BIG_FRICTION, 1.0, "striker")
+            sskel.setPositions(dyn.FreeJoint.convertToPositions(self._iso(STRIKER_PARK)))
+            world.addSkeleton(sskel)
+            self.striker_skel, self._striker_joint, self._striker = sskel, sjoint, sbody
+
         # Who touches whom.
         # The world's default filter is a BodyNodeCollisionFilter; CollisionOption is
         # returned by value in dartpy, so assigning a new filter would not stick.
@@ -220,6 +236,9 @@ class DartBackend(Backend):
                 filt.addBodyNodePairToBlackList(body, self._ball)
         filt.addBodyNodePairToBlackList(self._ball, self._floor)
         filt.addBodyNodePairToBlackList(self._floor, self._ball_floor)
+        if self._striker is not None:
+            for other in (*bodies.values(), self._floor, self._ball_floor):
+                filt.addBodyNodePairToBlackList(self._striker, other)
         self._filter = filt
         self._forces = np.zeros(self._n_dofs)
         self._reset_contacts = None
@@ -254,6 +273,13 @@ class DartBackend(Backend):
         self.ball_skel.setPositions(self._dart.dynamics.FreeJoint.convertToPositions(self._iso(state.ball_pos)))
         if state.ball_vel is not None:
             self._ball_joint.setLinearVelocity(np.asarray(state.ball_vel, float))
+        if self.striker_skel is not None:
+            sp = STRIKER_PARK if state.striker_pos is None else state.striker_pos
+            self.striker_skel.setPositions(self._dart.dynamics.FreeJoint.convertToPositions(self._iso(sp)))
+            if state.striker_vel is not None:
+                self._striker_joint.setLinearVelocity(np.asarray(state.striker_vel, float))
+        elif state.striker_pos is not None or state.striker_vel is not None:
+            self._require_striker()
         # Contacts of the reset pose (MuJoCo's reset runs mj_forward, which finds them too).
         self._reset_contacts = self._dart.collision.CollisionResult()
         self.world.checkCollision(self.world.getConstraintSolver().getCollisionOption(), self._reset_contacts)
@@ -275,6 +301,12 @@ class DartBackend(Backend):
         world = self._dart.dynamics.Frame.World()
         return (np.array(b.getWorldTransform().translation()), np.array(b.getLinearVelocity(world, world)),
                 np.array(b.getAngularVelocity(world, world)))
+
+    def striker_state(self):
+        self._require_striker()
+        b = self._striker
+        world = self._dart.dynamics.Frame.World()
+        return np.array(b.getWorldTransform().translation()), np.array(b.getLinearVelocity(world, world))
 
     def step(self, torques, ball_force, ball_torque) -> None:
         f = self._forces

@@ -3,9 +3,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..core.mjcf import scene_mjcf
+from ..core.mjcf import compile_scene
 from ..core.kinematics import quat_to_mat
-from ..core.robot import JOINT_NAMES, Scene
+from ..core.robot import JOINT_NAMES, STRIKER_PARK, Scene
 from ..core.servo import ServoParams, servo_torque
 from ..core.turf import AT_REST, CONTACT_SLACK
 from .base import Backend, Observation, ResetState
@@ -14,14 +14,19 @@ from .base import Backend, Observation, ResetState
 
 
 FIDELITY: dict[str, str] = {
-    "armature": "native: dof_armature, 0.015 kg m^2 per servo",
+    "armature": "held as child-link inertia about the joint axis (0.015 kg m^2 per servo, core.mjcf.compile_scene), "
+                "the form PyBullet and DART hold too, so every engine integrates the same joint-space inertia; "
+                "dof_armature is 0",
     "joint damping": "native, integrated implicitly",
     "joint friction loss": "native frictionloss constraint",
     "joint limits": "native soft limit constraints",
-    "restitution": "no coefficient: an under-damped soft contact solref = (0.01 s, dampratio from e), about 0.59 for e = 0.6 in a 1 m drop",
+    "restitution": "no coefficient: a soft ball contact with the stiffness of the inflated ball (2 pi r p, 8.7 ms "
+                   "contacts), an impedance ramp over the first 5 mm and a dampratio calibrated by a 1 m drop "
+                   "(core/calibration.py); 0.59-0.61 over impact phases and drop heights of 0.6-1.4 m",
     "friction combination": "explicit ball <pair>s (turf friction); robot-floor uses the geoms' friction",
     "rolling friction": "off (condim 3); rolling resistance is the core turf model's force and torque",
-    "contact model": "soft, pyramidal cone, Newton solver, 50 iterations",
+    "contact model": "soft, elliptic cone with impratio 10 (sliding friction within a few % of Coulomb), "
+                     "Newton solver, 50 iterations, 1 ms step",
 }
 
 
@@ -38,8 +43,7 @@ class MujocoBackend(Backend):
         import mujoco
         self._mj = mujoco
         self.scene = scene
-        self.xml = scene_mjcf(scene, **mjcf_options)
-        self.model = mujoco.MjModel.from_xml_string(self.xml)
+        self.model, self.xml = compile_scene(scene, **mjcf_options)
         self.data = mujoco.MjData(self.model)
         m = self.model
         jid = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in JOINT_NAMES]
@@ -55,6 +59,11 @@ class MujocoBackend(Backend):
         self._ball_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "ball")
         self._floor = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "floor")
         self._feet = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{p}_foot_geom") for p in "lr"]
+        self._striker_body = None
+        if scene.striker is not None:
+            sj = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "striker_root")
+            self._striker_q, self._striker_d = m.jnt_qposadr[sj], m.jnt_dofadr[sj]
+            self._striker_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "striker")
 
     def reset(self, state: ResetState) -> None:
         mj, m, d = self._mj, self.model, self.data
@@ -70,6 +79,14 @@ class MujocoBackend(Backend):
             d.qvel[self._d] = state.joint_qd
         if state.base_linvel is not None:
             d.qvel[self._root_d:self._root_d + 3] = state.base_linvel
+        if self._striker_body is not None:
+            sq, sd = self._striker_q, self._striker_d
+            d.qpos[sq:sq + 3] = STRIKER_PARK if state.striker_pos is None else state.striker_pos
+            d.qpos[sq + 3:sq + 7] = (1.0, 0.0, 0.0, 0.0)
+            if state.striker_vel is not None:
+                d.qvel[sd:sd + 3] = state.striker_vel
+        elif state.striker_pos is not None or state.striker_vel is not None:
+            self._require_striker()
         mj.mj_forward(m, d)
 
     def place_ball(self, pos, vel=None) -> None:
@@ -90,6 +107,11 @@ class MujocoBackend(Backend):
         w_local = d.qvel[self._ball_d + 3:self._ball_d + 6]
         return (d.qpos[self._ball_q:self._ball_q + 3].copy(), d.qvel[self._ball_d:self._ball_d + 3].copy(),
                 quat_to_mat(np, quat) @ w_local)
+
+    def striker_state(self):
+        self._require_striker()
+        d, sq, sd = self.data, self._striker_q, self._striker_d
+        return d.qpos[sq:sq + 3].copy(), d.qvel[sd:sd + 3].copy()
 
     def step(self, torques, ball_force, ball_torque) -> None:
         d = self.data
@@ -122,9 +144,10 @@ class MujocoBackend(Backend):
             mj_step(m, d)
 
     def total_mass(self) -> float:
-        """Robot mass as compiled (all bodies but the world and the ball), for tests."""
+        """Robot mass as compiled (all bodies but the world, the ball and a striker), for tests."""
         ball = self._mj.mj_name2id(self.model, self._mj.mjtObj.mjOBJ_BODY, "ball")
-        return float(sum(self.model.body_mass[i] for i in range(1, self.model.nbody) if i != ball))
+        return float(sum(self.model.body_mass[i] for i in range(1, self.model.nbody)
+                         if i not in (ball, self._striker_body)))
 
     def ball_mass(self) -> float:
         return float(self.model.body_mass[self._ball_body])

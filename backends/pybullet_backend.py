@@ -34,7 +34,7 @@ import tempfile
 import numpy as np
 
 from ..core.kinematics import quat_to_mat
-from ..core.robot import JOINT_NAMES, Scene
+from ..core.robot import JOINT_NAMES, STRIKER_PARK, Scene
 from ..core.urdf import inertia_with_armature, robot_urdf
 from .base import Backend, Observation, ResetState
 
@@ -184,6 +184,23 @@ class PybulletBackend(Backend):
                 p.setCollisionFilterPair(rid, bid, k, -1, 0, physicsClientId=c)
         p.setCollisionFilterPair(bid, self.floor_id, -1, -1, 0, physicsClientId=c)
 
+        # Striker (strike test): a free box with the feet's ball materials (friction 1, restitution 1:
+        # the products give the ball's friction and restitution, and the ball's hard-contact settings
+        # apply to the pair), touching the ball only.
+        self.striker_id = None
+        if scene.striker is not None:
+            st = scene.striker
+            box = p.createCollisionShape(p.GEOM_BOX, halfExtents=list(st.half_extents), physicsClientId=c)
+            self.striker_id = sid = p.createMultiBody(st.mass, box, basePosition=list(STRIKER_PARK),
+                                                      physicsClientId=c)
+            p.changeDynamics(sid, -1, mass=st.mass, localInertiaDiagonal=list(st.inertia), lateralFriction=1.0,
+                             restitution=1.0, linearDamping=0.0, angularDamping=0.0,
+                             maxJointVelocity=MAX_JOINT_VELOCITY, **common)
+            for k in link_by_name.values():
+                p.setCollisionFilterPair(rid, sid, k, -1, 0, physicsClientId=c)
+            for fid in (self.floor_id, self.ball_floor_id):
+                p.setCollisionFilterPair(sid, fid, -1, -1, 0, physicsClientId=c)
+
         # Joint friction loss as the velocity motor's maximum force (module doc).
         self._friction = np.array([robot.joint(n).frictionloss for n in JOINT_NAMES])
         p.setJointMotorControlArray(rid, self._j, p.VELOCITY_CONTROL, targetVelocities=[0.0] * len(self._j),
@@ -221,6 +238,14 @@ class PybulletBackend(Backend):
                                           physicsClientId=c)
         bv = np.zeros(3) if state.ball_vel is None else np.asarray(state.ball_vel, float)
         p.resetBaseVelocity(self.ball_id, bv.tolist(), [0.0, 0.0, 0.0], physicsClientId=c)
+        if self.striker_id is not None:
+            sp = STRIKER_PARK if state.striker_pos is None else state.striker_pos
+            sv = np.zeros(3) if state.striker_vel is None else np.asarray(state.striker_vel, float)
+            p.resetBasePositionAndOrientation(self.striker_id, np.asarray(sp, float).tolist(), [0, 0, 0, 1],
+                                              physicsClientId=c)
+            p.resetBaseVelocity(self.striker_id, sv.tolist(), [0.0, 0.0, 0.0], physicsClientId=c)
+        elif state.striker_pos is not None or state.striker_vel is not None:
+            self._require_striker()
         # Re-arm the friction motors (resetJointState leaves them, but be explicit).
         p.setJointMotorControlArray(rid, self._j, p.VELOCITY_CONTROL, targetVelocities=[0.0] * len(self._j),
                                     forces=self._friction.tolist(), physicsClientId=c)
@@ -244,6 +269,13 @@ class PybulletBackend(Backend):
         pos, _ = p.getBasePositionAndOrientation(self.ball_id, physicsClientId=c)
         lin, ang = p.getBaseVelocity(self.ball_id, physicsClientId=c)
         return np.array(pos), np.array(lin), np.array(ang)
+
+    def striker_state(self):
+        self._require_striker()
+        p, c = self._p, self._client
+        pos, _ = p.getBasePositionAndOrientation(self.striker_id, physicsClientId=c)
+        lin, _ = p.getBaseVelocity(self.striker_id, physicsClientId=c)
+        return np.array(pos), np.array(lin)
 
     def step(self, torques, ball_force, ball_torque) -> None:
         p, c = self._p, self._client

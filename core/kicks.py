@@ -252,15 +252,15 @@ def swing_offset(xp, kind, param, tau):
 # --- planning helpers (numpy, once per trial) ---------------------------------------
 def leg_inertia(side: str, q_pose: np.ndarray) -> float:
     """I_l: composite inertia of the kicking leg below the hip pitch joint about the
-    hip pitch axis, in pose `q_pose` (canonical joint order), plus the hip pitch
-    servos' armature (reflected rotor inertia)."""
+    hip pitch axis, in pose `q_pose` (canonical joint order), with the leg servos'
+    armature (reflected rotor inertia) held in the link inertias as every engine does."""
     from .kinematics import composite_inertia, hip_point, link_frames
-    from .robot import ADULT135, JOINT_NAMES
+    from .robot import JOINT_NAMES
     p = side[0]
     names = [f"{p}_thigh", f"{p}_shank", f"{p}_ankle_link", f"{p}_foot"]
     q = dict(zip(JOINT_NAMES, q_pose))
     axis = link_frames(q)[f"{p}_hip_roll_link"][1] @ np.array([0.0, 1.0, 0.0])  # turned by hip yaw and roll
-    return composite_inertia(names, q, hip_point(side), axis) + ADULT135.joint(f"{p}_hip_pitch").armature
+    return composite_inertia(names, q, hip_point(side), axis)
 
 
 def hip_torque(side: str, omega_k: float) -> float:

@@ -124,8 +124,9 @@ def center_of_mass(q: dict[str, float], base_pos=(0.0, 0.0, 0.0), base_rot=None,
 
 def composite_inertia(names, q: dict[str, float], point, axis, robot: Robot = ADULT135) -> float:
     """Inertia of the links `names` about the line through `point` along `axis`
-    (trunk frame at the origin, pose `q`), including each servo's armature when
-    the joint lies on that axis."""
+    (trunk frame at the origin, pose `q`), each with its joint's armature held as
+    link inertia, as every engine integrates it (core.mjcf.compile_scene)."""
+    from .urdf import inertia_with_armature
     frames = link_frames(q, robot=robot)
     axis = np.asarray(axis, float) / np.linalg.norm(axis)
     point = np.asarray(point, float)
@@ -135,6 +136,6 @@ def composite_inertia(names, q: dict[str, float], point, axis, robot: Robot = AD
         p, r = frames[name]
         c = p + r @ np.asarray(link.com)
         d = c - point
-        world_inertia = r @ np.diag(link.inertia) @ r.T
+        world_inertia = r @ np.diag(inertia_with_armature(link)) @ r.T
         total += float(axis @ world_inertia @ axis) + link.mass * float(d @ d - (d @ axis) ** 2)
     return total

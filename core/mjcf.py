@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from xml.sax.saxutils import quoteattr
 
-from .robot import Geom, Link, Robot, Scene
+from .robot import STRIKER_PARK, Geom, Link, Robot, Scene
 
 # Contact bits: robot geoms touch the floor; the ball touches only through the
 # explicit <pair>s below, so it meets exactly the floor, feet and shanks.
@@ -46,7 +46,7 @@ def _body_xml(robot: Robot, link: Link, friction: float, indent: str, fixed_base
         j = link.joint
         lines.append(f"{inner}<joint " + _attrs(
             name=j.name, type="hinge", axis=_f(j.axis), range=_f((j.lower, j.upper)),
-            limited="true", armature=f"{j.armature:.9g}", damping=f"{j.damping:.9g}",
+            limited="true", armature="0", damping=f"{j.damping:.9g}",
             frictionloss=f"{j.frictionloss:.9g}") + "/>")
     lines.append(f"{inner}<inertial {_attrs(pos=_f(link.com), mass=f'{link.mass:.9g}', diaginertia=_f(link.inertia))}/>")
     for g in link.geoms:
@@ -57,30 +57,45 @@ def _body_xml(robot: Robot, link: Link, friction: float, indent: str, fixed_base
     return "\n".join(lines)
 
 
-def ball_solref(scene: Scene) -> tuple[float, float]:
-    """MuJoCo has no restitution coefficient: bounce comes from an under-damped
-    contact (timeconst, dampratio) from the spring-damper relation (core/calibration.py)."""
-    from .calibration import mujoco_ball_solref
-    return mujoco_ball_solref(scene.ball.restitution)
+def ball_contact(scene: Scene):
+    """The ball's soft contact (solref, solimp), from its pressure and a drop test (core/calibration.py)."""
+    from .calibration import scene_ball_contact
+    return scene_ball_contact(scene)
 
 
-def scene_mjcf(scene: Scene, solref_override: tuple[float, float] | None = None,
-               solver: str = "Newton", iterations: int = 50, integrator: str = "implicitfast",
+# Friction: an elliptic cone with impratio 10 makes MuJoCo's soft friction act
+# like Coulomb friction (a ball launched sliding decelerates at 0.97-1.0 mu g;
+# the pyramidal cone gave 0.5-0.8 mu g). MJX supports both.
+CONE = "elliptic"
+IMPRATIO = 10
+
+
+def scene_mjcf(scene: Scene, solver: str = "Newton", iterations: int = 50, integrator: str = "implicitfast",
                fixed_base: bool = False, base_height: float = 1.2) -> str:
     """The whole scene. `fixed_base` welds the trunk in the air at `base_height`
-    (for joint-level tests)."""
+    (for joint-level tests). Armature is written as 0: `compile_scene` puts it
+    into the link inertias, as every engine holds it (docs/model.md)."""
     robot = scene.robot
     ball = scene.ball
     root = robot.links[0]
-    sr = solref_override if solref_override is not None else ball_solref(scene)
+    bc = ball_contact(scene)
     bi = ball.inertia
     pairs = "\n".join(
-        f"    <pair {_attrs(geom1='ball', geom2=g, condim=3, friction=f'{scene.turf.friction} {scene.turf.friction} 0 0 0', solref=_f(sr))}/>"
-        for g in ("floor", *BALL_CONTACT_GEOMS))
+        f"    <pair {_attrs(geom1='ball', geom2=g, condim=3, friction=f'{scene.turf.friction} {scene.turf.friction} 0 0 0', solref=_f(bc.solref), solimp=_f(bc.solimp))}/>"
+        for g in ("floor", *BALL_CONTACT_GEOMS, *(("striker",) if scene.striker is not None else ())))
+    striker_body = ""
+    if scene.striker is not None:  # strike test: a free box that touches the ball only, through its <pair>
+        st = scene.striker
+        striker_body = f"""
+    <body name="striker" pos={quoteattr(_f(STRIKER_PARK))}>
+      <freejoint name="striker_root"/>
+      <inertial pos="0 0 0" {_attrs(mass=f'{st.mass:.9g}', diaginertia=_f(st.inertia))}/>
+      <geom name="striker" type="box" size={quoteattr(_f(st.half_extents))} contype="0" conaffinity="0" rgba="0.8 0.2 0.2 1"/>
+    </body>"""
     return f"""<mujoco model={quoteattr(robot.name + '_kick_scene')}>
   <compiler angle="radian" autolimits="true"/>
   <option timestep={quoteattr(f'{scene.timestep:.9g}')} gravity="0 0 -9.81" integrator={quoteattr(integrator)}
-          solver={quoteattr(solver)} iterations={quoteattr(str(iterations))} cone="pyramidal"/>
+          solver={quoteattr(solver)} iterations={quoteattr(str(iterations))} cone="{CONE}" impratio="{IMPRATIO}"/>
   <visual><global offwidth="1280" offheight="720"/><quality shadowsize="4096"/>
     <headlight ambient="0.35 0.35 0.35" diffuse="0.5 0.5 0.5"/></visual>
   <asset>
@@ -96,10 +111,34 @@ def scene_mjcf(scene: Scene, solref_override: tuple[float, float] | None = None,
       <freejoint name="ball_root"/>
       <inertial pos="0 0 0" {_attrs(mass=f'{ball.mass:.9g}', diaginertia=_f((bi, bi, bi)))}/>
       <geom name="ball" type="sphere" size={quoteattr(f'{ball.radius:.9g}')} contype="0" conaffinity="0" rgba="0.95 0.95 0.95 1"/>
-    </body>
+    </body>{striker_body}
   </worldbody>
   <contact>
 {pairs}
   </contact>
 </mujoco>
 """
+
+
+def compile_scene(scene: Scene, **mjcf_options):
+    """(MjModel, xml) of the scene with the servo armature held as link inertia.
+
+    PyBullet and DART have no joint armature; the one form all three engines
+    hold exactly is each joint's armature added to its child link's inertia
+    about the joint axis (core.urdf.inertia_with_armature). MuJoCo's compiler
+    rejects such an inertia (it breaks the triangle inequality), so it is set
+    on the compiled model, as the PyBullet backend sets it after loading."""
+    import mujoco
+
+    from .urdf import inertia_with_armature
+    xml = scene_mjcf(scene, **mjcf_options)
+    model = mujoco.MjModel.from_xml_string(xml)
+    for link in scene.robot.links:
+        if link.joint is None:
+            continue
+        body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, link.name)
+        if not (model.body_iquat[body] == (1.0, 0.0, 0.0, 0.0)).all():
+            raise ValueError(f"{link.name}: inertia axes are not the link frame; cannot add armature")
+        model.body_inertia[body] = inertia_with_armature(link)
+    model.dof_armature[:] = 0.0
+    return model, xml

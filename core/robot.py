@@ -278,7 +278,8 @@ class Ball:
 
     radius: float = 0.11
     mass: float = 0.43
-    restitution: float = 0.6  # ball-turf, normal; each engine is checked against it by a drop test
+    restitution: float = 0.6  # normal, ball-turf and ball-robot; each engine is checked against it by a drop test
+    pressure: float = 0.8e5  # Pa, gauge (FIFA: 0.6-1.1 atm); sets the soft engines' contact stiffness
 
     @property
     def inertia(self) -> float:
@@ -296,12 +297,31 @@ class Turf:
 
 
 @dataclass(frozen=True)
+class Striker:
+    """A rigid, axis-aligned box on a free joint for the strike test
+    (tests/test_strike.py): it touches the ball only (not the floor, not the
+    robot), with the ball contact the feet have. Backends park it far away
+    unless a ResetState places it."""
+
+    mass: float = 4.0  # kg
+    half_extents: tuple[float, float, float] = (0.05, 0.10, 0.10)  # m; the -x/+x faces strike along x
+
+    @property
+    def inertia(self) -> tuple[float, float, float]:
+        return box_inertia(self.mass, tuple(2.0 * h for h in self.half_extents))
+
+
+STRIKER_PARK = (0.0, -20.0, 5.0)  # world position of an unplaced striker
+
+
+@dataclass(frozen=True)
 class Scene:
     robot: Robot = ADULT135
     ball: Ball = Ball()
     turf: Turf = Turf()
-    timestep: float = 0.002  # physics step, s (every engine)
+    timestep: float = 0.001  # physics step, s (every engine): 9 steps per ball contact (core/calibration.py)
     foot_friction: float = 1.0
+    striker: Striker | None = None  # strike-test body; None: not built
 
     def with_ball(self, **kw) -> "Scene":
         return replace(self, ball=replace(self.ball, **kw))
@@ -312,5 +332,5 @@ class Scene:
 
 __all__ = [
     "ADULT135", "Ball", "Geom", "Joint", "JOINT_NAMES", "LEG_JOINTS", "Link", "N_JOINTS",
-    "Robot", "Scene", "Turf", "joint_index", "leg_joint_indices",
+    "Robot", "Scene", "Striker", "STRIKER_PARK", "Turf", "joint_index", "leg_joint_indices",
 ]

@@ -54,7 +54,7 @@ class Scenario:
     backends: tuple[str, ...] = ("mujoco",)
     trials: int = 1
     seed: int = 0
-    timestep: float = 0.002
+    timestep: float = 0.001  # s: core.robot.Scene().timestep
     gait: GaitSettings = GaitSettings()
     ball: BallSettings = BallSettings()
     turf: TurfSettings = TurfSettings()
@@ -172,7 +172,7 @@ def parse(data: dict, path: str = "<scenario>") -> Scenario:
     head.done()
 
     phys = root.sub("physics")
-    timestep = phys.get("timestep", float, 0.002, check=in_range(1e-4, 0.01),
+    timestep = phys.get("timestep", float, 0.001, check=in_range(1e-4, 0.01),
                         allowed="a timestep from 0.0001 to 0.01 s")
     phys.done()
 

@@ -16,6 +16,9 @@ from kickbench.core.controller import Controller
 from kickbench.core.gait import plan_steps
 from kickbench.core.robot import ADULT135, JOINT_NAMES, N_JOINTS, Scene
 from kickbench.core.urdf import geom_frame, robot_urdf
+from kickbench.physics_checks import (INERTIA_POSES, drop_phases, effective_inertia, idle as _idle,
+                                     park_robot as _park_robot, reference_inertia, sliding_friction)
+from kickbench.physics_checks import drop as _drop_result
 from kickbench.sim import simulate
 
 ENGINES = ("mujoco", "pybullet", "dart")
@@ -37,23 +40,6 @@ def _backend(name: str) -> Backend:
 @pytest.fixture(params=[pytest.param(n, marks=pytest.mark.engine(n)) for n in ENGINES])
 def backend(request) -> Backend:
     return _backend(request.param)
-
-
-def _park_robot(ball_pos, ball_vel=None) -> ResetState:
-    """Robot out of the way (it collapses there, far from the ball)."""
-    return ResetState(base_pos=np.array([-5.0, 0.0, 0.8]), base_quat=np.array([1.0, 0.0, 0.0, 0.0]),
-                      joint_q=np.zeros(N_JOINTS), ball_pos=np.asarray(ball_pos, float),
-                      ball_vel=None if ball_vel is None else np.asarray(ball_vel, float))
-
-
-def _idle(b: Backend, n: int, turf: bool = True):
-    zero = np.zeros(N_JOINTS)
-    out = []
-    for _ in range(n):
-        f, m = b.turf_wrench() if turf else (np.zeros(3), np.zeros(3))
-        b.step(zero, f, m)
-        out.append(b.ball_state())
-    return out
 
 
 # -- description and interface ----------------------------------------------------
@@ -190,46 +176,37 @@ def test_reset_pose_contacts(backend):
 
 
 # -- ball and turf ------------------------------------------------------------------
-def _drop(b: Backend, h: float = 1.0, duration: float = 1.4):
-    scene = b.scene
-    dt, r = scene.timestep, scene.ball.radius
-    b.reset(_park_robot((0.0, 0.0, h)))
-    states = _idle(b, int(round(duration / dt)), turf=False)
-    z = np.array([s[0][2] for s in states])
-    vz = np.array([s[1][2] for s in states])
-    dv = np.diff(np.concatenate([[0.0], vz]))
-    k = int(np.argmax(dv > -0.5 * G * dt))  # first step with a contact impulse
-    assert dv[k] > -0.5 * G * dt, "the ball never touched the floor"
-    t_touch = (k + 1) * dt
-    apex = z[k:].max()
-    return t_touch, math.sqrt((apex - r) / (h - r)), -vz[k] / vz[k - 1]
-
-
 def test_drop_first_touch(backend):
     scene = backend.scene
     h = 1.0
-    t_touch, _, _ = _drop(backend, h)
+    t_touch = _drop_result(backend, h).t_touch
     t_free = math.sqrt(2.0 * (h - scene.ball.radius) / G)
     assert abs(t_touch - t_free) <= 2 * scene.timestep, (t_touch, t_free)
 
 
 def test_drop_restitution(backend):
-    """Rebound height gives e on every engine; on the hard-contact engines the
-    one-step velocity ratio must give it too (MuJoCo's soft contact spans steps)."""
+    """A 1 m drop rebounds with the configured restitution at every impact phase:
+    20 heights whose impacts begin evenly spread across one physics step."""
     scene = backend.scene
-    heights = np.linspace(0.95, 1.05, 11)  # different step phases at impact
-    e_apex = []
-    for h in heights:
-        _, e, e_vel = _drop(backend, h)
-        e_apex.append(e)
-        if backend.name != "mujoco":
-            assert e == pytest.approx(scene.ball.restitution, abs=0.05), (h, e)
-            assert e_vel == pytest.approx(scene.ball.restitution, abs=0.05), (h, e_vel)
-    # MuJoCo: e = 0.59 for most impact phases, but a 4.3 m/s impact that starts just
-    # after a step boundary penetrates ~8 mm in one 2 ms step and rebounds up to 0.94
-    # (2 of these 11 heights); docs/backends.md records it.
-    assert float(np.median(e_apex)) == pytest.approx(scene.ball.restitution, abs=0.05)
-    assert min(e_apex) > scene.ball.restitution - 0.05 and max(e_apex) < 1.0
+    e = [d.restitution for d in drop_phases(backend, 1.0, 20)]
+    assert min(e) >= scene.ball.restitution - 0.03 and max(e) <= scene.ball.restitution + 0.03, \
+        f"{backend.name}: e {min(e):.3f}-{max(e):.3f} over 20 impact phases"
+
+
+@pytest.mark.parametrize("height", [0.5, 1.5])
+def test_drop_restitution_other_heights(backend, height):
+    """Restitution holds away from the calibration height (impact at 2.9 and 5.2 m/s)."""
+    scene = backend.scene
+    e = [d.restitution for d in drop_phases(backend, height, 5, duration=2.0)]
+    assert max(abs(v - scene.ball.restitution) for v in e) <= 0.05, (backend.name, height, e)
+
+
+def test_sliding_friction(backend):
+    """A ball launched sliding without spin decelerates at mu g while it slips, and
+    stays on the turf: the engine's friction is the configured Coulomb friction."""
+    mu, hop = sliding_friction(backend)
+    assert mu == pytest.approx(backend.scene.turf.friction, rel=0.10), f"{backend.name}: mu_eff {mu:.3f}"
+    assert hop < 1e-3, f"{backend.name}: the sliding ball hops {1e3 * hop:.2f} mm"
 
 
 def test_rolling_deceleration(backend):
@@ -247,7 +224,8 @@ def test_rolling_deceleration(backend):
     assert 0.0 < t[k0] < 0.5, "the ball never reached pure rolling"
     assert speed[k0] == pytest.approx(2.0, abs=0.1)
     sel = t > t[k0] + 0.2
-    assert np.abs(slip[sel]).max() < 0.01
+    # A soft contact rolls on a radius a little below r (MuJoCo's ball sits 1.3 mm deep).
+    assert np.abs(slip[sel] / speed[sel]).max() < 0.01
     settled = t > 0.2  # a soft contact (MuJoCo) starts a few mm deep and lifts the ball that much
     assert np.all(np.array([s[0][2] for s in states])[settled] < r + 0.005)  # stays on the turf
     decel = -np.polyfit(t[sel], speed[sel], 1)[0]
@@ -317,15 +295,15 @@ def test_knee_step_response_in_free_fall(backend):
     q_ref[k] = 1.2
     sp = servo_params()
     qs, qds = [], []
-    for _ in range(250):  # 0.5 s
+    for _ in range(int(round(0.5 / backend.timestep))):
         backend.run_servo(q_ref, sp, 1)
         q, qd = backend.joint_state()
         qs.append(q[k])
         qds.append(qd[k])
     qs, qds = np.array(qs), np.array(qds)
-    # The envelope caps the speed; where armature is approximated as child-link inertia
-    # (PyBullet, DART) the shank keeps spinning while the hip brakes: 3.98 rad/s measured.
-    assert qds.max() <= NO_LOAD_SPEED * (1.01 if backend.name == "mujoco" else 1.04)
+    # The envelope caps the speed; with the armature held as child-link inertia (every
+    # engine) the shank keeps spinning while the hip brakes: 3.96-3.98 rad/s measured.
+    assert qds.max() <= NO_LOAD_SPEED * 1.04
     assert qds.max() > 0.7 * NO_LOAD_SPEED
     assert qs[-1] == pytest.approx(1.2, abs=0.05)
     t90 = (np.argmax(qs > 0.2 + 0.9 * 1.0) + 1) * backend.timestep
@@ -338,3 +316,16 @@ def test_same_seed_same_trajectory(backend):
     b = simulate(backend, Controller(), plan, 2.5).final
     np.testing.assert_array_equal(a.joint_q, b.joint_q)
     np.testing.assert_array_equal(a.base_pos, b.base_pos)
+
+
+# -- the same leg on every engine ----------------------------------------------------
+@pytest.mark.parametrize("pose", list(INERTIA_POSES))
+@pytest.mark.parametrize("joint", ["r_hip_pitch", "r_knee_pitch"])
+def test_effective_joint_inertia(backend, joint, pose):
+    """Every engine integrates the same joint-space inertia: the effective inertia
+    each joint sees agrees with the description's (compiled) value within 3 %."""
+    if not backend_info("mujoco").available:
+        pytest.skip("the reference inertia is computed with MuJoCo's mj_solveM")
+    ref = reference_inertia(backend.scene, joint, INERTIA_POSES[pose])
+    got = effective_inertia(backend, joint, INERTIA_POSES[pose])
+    assert got == pytest.approx(ref, rel=0.03), f"{backend.name} {joint} {pose}: {got:.4f} vs {ref:.4f} kg m^2"

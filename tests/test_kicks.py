@@ -85,12 +85,12 @@ def test_literal_eq1_would_be_absurd():
 def test_alpha_from_the_description_not_a_literal():
     mujoco = pytest.importorskip("mujoco")
     from kickbench.core.controller import Controller
-    from kickbench.core.mjcf import scene_mjcf
+    from kickbench.core.mjcf import compile_scene
     from kickbench.core.robot import ADULT135, JOINT_NAMES, NO_LOAD_SPEED, STALL_TORQUE, Scene
     q = Controller().standing_pose()
     i_l = kicks.leg_inertia("right", q)
     # Independent check with MuJoCo's own body frames and inertias.
-    m = mujoco.MjModel.from_xml_string(scene_mjcf(Scene(), fixed_base=True, base_height=0.0))
+    m = compile_scene(Scene(), fixed_base=True, base_height=0.0)[0]
     d = mujoco.MjData(m)
     for n, v in zip(JOINT_NAMES, q):
         d.qpos[m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)]] = v
@@ -104,7 +104,6 @@ def test_alpha_from_the_description_not_a_literal():
         inertia = R @ np.diag(m.body_inertia[b]) @ R.T
         r = d.xipos[b] - hip
         total += axis @ inertia @ axis + m.body_mass[b] * (r @ r - (r @ axis) ** 2)
-    total += m.dof_armature[m.jnt_dofadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "r_hip_pitch")]]
     assert i_l == pytest.approx(total, rel=1e-9)
     k = kicks.plan_max_impulse("right", q, 0.11, 0.2, 0.6)
     tau = STALL_TORQUE * ADULT135.joint("r_hip_pitch").servos / 2  # omega_k = no-load: half the stall torque on average

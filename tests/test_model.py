@@ -5,12 +5,13 @@ import pytest
 from kickbench.core.robot import ADULT135, FOOT_LENGTH, FOOT_WIDTH, JOINT_NAMES, LEG_LENGTH, THIGH, SHANK, Scene, robot_height
 
 mujoco = pytest.importorskip("mujoco")
-from kickbench.core.mjcf import scene_mjcf  # noqa: E402
+from kickbench.core.mjcf import compile_scene  # noqa: E402
+from kickbench.core.urdf import inertia_with_armature  # noqa: E402
 
 
 @pytest.fixture(scope="module")
 def model():
-    return mujoco.MjModel.from_xml_string(scene_mjcf(Scene()))
+    return compile_scene(Scene())[0]
 
 
 def test_description_matches_published_dimensions():
@@ -29,8 +30,8 @@ def test_total_and_link_masses(model):
         b = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, link.name)
         assert b >= 0, link.name
         assert model.body_mass[b] == pytest.approx(link.mass, rel=1e-7), link.name
-        # MuJoCo stores principal inertia; our link inertias are diagonal in the link frame.
-        assert sorted(model.body_inertia[b]) == pytest.approx(sorted(link.inertia), rel=1e-6), link.name
+        # Diagonal in the link frame, plus the joint's armature about its axis (core.mjcf.compile_scene).
+        assert tuple(model.body_inertia[b]) == pytest.approx(inertia_with_armature(link), rel=1e-6), link.name
         assert model.body_ipos[b] == pytest.approx(np.asarray(link.com), abs=1e-9), link.name
 
 
@@ -41,7 +42,7 @@ def test_joint_limits_armature_damping(model):
         assert model.jnt_limited[jid]
         assert tuple(model.jnt_range[jid]) == pytest.approx((j.lower, j.upper)), j.name
         dof = model.jnt_dofadr[jid]
-        assert model.dof_armature[dof] == pytest.approx(j.armature), j.name
+        assert model.dof_armature[dof] == 0.0, j.name  # held in the child link's inertia instead
         assert model.dof_damping[dof] == pytest.approx(j.damping), j.name
         assert model.dof_frictionloss[dof] == pytest.approx(j.frictionloss), j.name
         assert tuple(model.jnt_axis[jid]) == pytest.approx(j.axis), j.name

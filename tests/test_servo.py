@@ -31,8 +31,8 @@ def test_double_servo_joints_get_double_torque():
 
 def test_knee_step_response_in_mujoco():
     mujoco = pytest.importorskip("mujoco")
-    from kickbench.core.mjcf import scene_mjcf
-    m = mujoco.MjModel.from_xml_string(scene_mjcf(Scene(), fixed_base=True))
+    from kickbench.core.mjcf import compile_scene
+    m = compile_scene(Scene(), fixed_base=True)[0]
     d = mujoco.MjData(m)
     sp = servo_params()
     dof = np.array([m.jnt_dofadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)] for n in JOINT_NAMES])

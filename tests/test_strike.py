@@ -1,0 +1,165 @@
+"""Strike test (issue 9, item 3): a rigid striker of known mass and speed hits the ball.
+
+A free box (core.robot.Striker) that touches only the ball, with the ball
+contact the feet have, moves horizontally along x at the ball, which hangs at
+rest in the air. Gravity acts on both alike, so their relative motion is free,
+and the horizontal velocities after the contact are compared with:
+
+- momentum conservation with the configured restitution e (the normal
+  relative speed goes from v to e v): the ball leaves at (1 + e) M / (M + m) v;
+- momentum of the pair, M v_striker + m v_ball, unchanged;
+- spin. Central strike: the line of centres passes through the ball centre, so
+  the contact force does too and the ball leaves without spin. Grazing strike:
+  the striker face also moves tangentially at u (+z). Friction at the contact
+  point (-r, 0, 0) from the ball centre pushes the ball along +z, so it spins
+  about +y. Its tangential impulse J_t is bounded twice: by Coulomb friction,
+  |J_t| <= mu J_n with J_n = m dv_x, and by sticking, since friction only
+  removes slip: J_t <= u / (1/m + r^2/I + 1/M + h_x^2/I_s), the impulse that
+  ends the slip (ball translation and rotation, striker translation, and the
+  striker's rotation about y, its face h_x ahead of its centre). Spin omega_y =
+  J_t r / I. A hard contact (PyBullet, DART) ends the slip; MuJoCo's soft
+  friction removes only part of it during the short contact (the measured
+  fraction is printed, not asserted).
+
+Every case runs on each engine that imports; a missing engine is skipped with
+the extra that installs it. The timestep is the scene's.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from kickbench.backends.base import Backend, ResetState
+from kickbench.backends.registry import backend_info, get_backend
+from kickbench.core.robot import N_JOINTS, STRIKER_PARK, Scene, Striker
+
+ENGINES = ("mujoco", "pybullet", "dart")
+BALL_POS = np.array([0.0, 0.0, 1.0])  # in the air, far from the parked robot and the floor
+GAP = 0.002  # m, striker face to ball surface at reset
+AFTER = 0.030  # s after separation at which the velocities are read
+PHASES = 4  # impact phases (start gaps spread over one step's travel)
+EXIT_TOL = 0.05  # issue 9: exit speed within 5 % of momentum conservation
+MOMENTUM_TOL = 0.02
+SPIN_TOL = 0.02  # central strike: |omega| r below 2 % of the exit speed
+_built: dict[tuple[str, float], Backend] = {}
+
+
+def _backend(name: str, mass: float) -> Backend:
+    info = backend_info(name)
+    if not info.available:
+        pytest.skip(f"{name}: {info.version}")
+    key = (name, mass)
+    if key not in _built:
+        b = get_backend(name)
+        b.build(Scene(striker=Striker(mass=mass)))
+        _built[key] = b
+    return _built[key]
+
+
+def _engines():
+    return [pytest.param(n, marks=pytest.mark.engine(n)) for n in ENGINES]
+
+
+def _strike(b: Backend, v: float, u: float = 0.0, phase: float = 0.0):
+    """Striker moving at (v, 0, u) at the resting ball; returns the velocities
+    AFTER s after they separate and the contact's length in steps."""
+    sc = b.scene
+    r, hx = sc.ball.radius, sc.striker.half_extents[0]
+    gap = GAP + phase * v * sc.timestep
+    b.reset(ResetState(base_pos=np.array([-5.0, 0.0, 0.8]), base_quat=np.array([1.0, 0.0, 0.0, 0.0]),
+                       joint_q=np.zeros(N_JOINTS), ball_pos=BALL_POS.copy(),
+                       striker_pos=BALL_POS + np.array([-(r + hx + gap), 0.0, 0.0]),
+                       striker_vel=np.array([v, 0.0, u])))
+    zero, z3 = np.zeros(N_JOINTS), np.zeros(3)
+    first = last = None
+    n_after = round(AFTER / sc.timestep)
+    max_steps = round((gap / v + 0.1 + AFTER) / sc.timestep)
+    for n in range(1, max_steps + 1):
+        b.step(zero, z3, z3)
+        bp = b.ball_state()[0]
+        sp = b.striker_state()[0]
+        if bp[0] - sp[0] - r - hx <= 0.0:  # touching or pressed in (soft contact)
+            first = first or n
+            last = n
+        elif first is not None and n - last >= n_after:
+            break
+    assert first is not None, f"{b.name}: the striker never reached the ball in {max_steps} steps"
+    assert n - last >= n_after, f"{b.name}: ball and striker still in contact after {max_steps} steps"
+    _, vb, wb = b.ball_state()
+    _, vs = b.striker_state()
+    return vb, wb, vs, last - first + 1
+
+
+# (striker mass kg, speed m/s): a second speed (and the kick's foot speeds, ~1-2 m/s), a second mass.
+CASES = [(4.0, 2.0), (4.0, 1.0), (4.0, 4.0), (1.0, 2.0)]
+
+
+@pytest.mark.parametrize("mass,v", CASES)
+@pytest.mark.parametrize("name", _engines())
+def test_central_strike(name, mass, v):
+    b = _backend(name, mass)
+    sc = b.scene
+    m, e, r = sc.ball.mass, sc.ball.restitution, sc.ball.radius
+    predicted = (1.0 + e) * mass / (mass + m) * v
+    rows = []
+    for k in range(PHASES):
+        vb, wb, vs, steps = _strike(b, v, phase=k / PHASES)
+        rows.append((vb[0] / predicted, (mass * vs[0] + m * vb[0]) / (mass * v),
+                     np.linalg.norm(wb) * r / vb[0], steps, abs(vb[1])))
+    ratio, mom, spin, steps, vy = (np.array(c) for c in zip(*rows))
+    msg = (f"{name} M={mass} kg v={v} m/s e={e} dt={sc.timestep}: exit/predicted {np.round(ratio, 4)}, "
+           f"momentum after/before {np.round(mom, 4)}, |omega| r / exit speed {np.round(spin, 5)}, "
+           f"contact steps {steps}")
+    print(msg)
+    assert np.all(np.abs(ratio - 1.0) <= EXIT_TOL), msg
+    assert np.all(np.abs(mom - 1.0) <= MOMENTUM_TOL), msg
+    assert np.all(spin < SPIN_TOL), msg
+    assert np.all(vy < 1e-3 * v), msg  # no sideways push from a centred face
+
+
+@pytest.mark.parametrize("name", _engines())
+def test_grazing_strike(name):
+    mass, v, u = 4.0, 2.0, 0.5
+    b = _backend(name, mass)
+    sc = b.scene
+    ball, st = sc.ball, sc.striker
+    m, e, r, inertia, mu = ball.mass, ball.restitution, ball.radius, ball.inertia, sc.turf.friction
+    hx, hy, hz = st.half_extents
+    i_s = mass * ((2 * hx) ** 2 + (2 * hz) ** 2) / 12.0  # striker about y
+    vb, wb, vs, steps = _strike(b, v, u=u)
+    predicted = (1.0 + e) * mass / (mass + m) * v
+    ratio = vb[0] / predicted
+    mom = (mass * vs[0] + m * vb[0]) / (mass * v)
+    j_n = m * vb[0]  # normal impulse on the ball
+    j_t = wb[1] * inertia / r  # tangential impulse, from the spin it gave
+    j_stick = u / (1.0 / m + r * r / inertia + 1.0 / mass + hx * hx / i_s)
+    w_stick = j_stick * r / inertia
+    msg = (f"{name} M={mass} kg v={v} m/s u={u} m/s dt={sc.timestep}: exit/predicted {ratio:.4f}, momentum "
+           f"after/before {mom:.4f}, omega {np.round(wb, 4)} rad/s, omega_y / sticking value {w_stick:.4f} = "
+           f"{wb[1] / w_stick:.4f}, J_t / (mu J_n) = {j_t / (mu * j_n):.4f}, contact steps {steps}")
+    print(msg)
+    assert abs(ratio - 1.0) <= EXIT_TOL, msg
+    assert abs(mom - 1.0) <= MOMENTUM_TOL, msg
+    assert wb[1] > 0.05 * w_stick, msg  # spins about +y: the face dragged the contact point up
+    assert abs(wb[0]) + abs(wb[2]) < 0.01 * abs(wb[1]), msg  # about y only
+    assert j_t <= mu * j_n, msg  # Coulomb
+    assert wb[1] <= 1.02 * w_stick, msg  # friction never reverses the slip
+
+
+@pytest.mark.parametrize("name", _engines())
+def test_striker_interface(name):
+    """The striker is parked unless placed, is not robot mass, and a scene without one says so."""
+    b = _backend(name, 4.0)
+    assert b.total_mass() == pytest.approx(b.scene.robot.total_mass, abs=1e-9)
+    b.reset(ResetState(base_pos=np.array([-5.0, 0.0, 0.8]), base_quat=np.array([1.0, 0.0, 0.0, 0.0]),
+                       joint_q=np.zeros(N_JOINTS), ball_pos=BALL_POS.copy()))
+    pos, vel = b.striker_state()
+    np.testing.assert_allclose(pos, STRIKER_PARK, atol=1e-12)
+    np.testing.assert_allclose(vel, 0.0, atol=1e-12)
+    plain = get_backend(name)
+    plain.build(Scene())
+    with pytest.raises(ValueError, match="no striker"):
+        plain.striker_state()
+    with pytest.raises(ValueError, match="no striker"):
+        plain.reset(ResetState(base_pos=np.array([-5.0, 0.0, 0.8]), base_quat=np.array([1.0, 0.0, 0.0, 0.0]),
+                               joint_q=np.zeros(N_JOINTS), ball_pos=BALL_POS.copy(), striker_pos=np.zeros(3)))
