@@ -6,7 +6,6 @@ The controller never sees engine indices.
 """
 from __future__ import annotations
 
-import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import ClassVar, NamedTuple
@@ -109,11 +108,9 @@ class Backend(ABC):
     def turf_wrench(self) -> tuple[np.ndarray, np.ndarray]:
         pos, vel, angvel = self.ball_state()
         b = self.scene.ball
-        if pos[2] > b.radius + turf.CONTACT_SLACK or (
-                math.hypot(vel[0], vel[1]) < turf.AT_REST and math.hypot(angvel[0], angvel[1]) * b.radius < turf.AT_REST):
-            return _ZERO3, _ZERO3  # in the air or at rest: the turf model gives exactly zero
-        return turf.rolling_resistance(np, pos, vel, angvel, b.radius, b.mass, b.inertia,
-                                       self.scene.turf.rolling_deceleration)
+        f, m = turf.rolling_resistance_floats(pos, vel, angvel, b.radius, b.mass, b.inertia,
+                                              self.scene.turf.rolling_deceleration)
+        return np.array(f), np.array(m)
 
     def run_servo(self, q_ref: np.ndarray, servo: ServoParams, n_steps: int) -> None:
         """Hold joint targets `q_ref` for `n_steps` physics steps, computing the
@@ -126,5 +123,4 @@ class Backend(ABC):
             self.step(tau, f, m)
 
 
-_ZERO3 = np.zeros(3)
 assert N_JOINTS == 20

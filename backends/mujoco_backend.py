@@ -7,7 +7,7 @@ from ..core.mjcf import compile_scene
 from ..core.kinematics import quat_to_mat
 from ..core.robot import JOINT_NAMES, STRIKER_PARK, Scene
 from ..core.servo import ServoParams, servo_torque
-from ..core.turf import AT_REST, CONTACT_SLACK
+from ..core.turf import AT_REST, CONTACT_SLACK, rolling_resistance_floats
 from .base import Backend, Observation, ResetState
 
 
@@ -133,10 +133,12 @@ class MujocoBackend(Backend):
         touch = self.scene.ball.radius + CONTACT_SLACK
         rmax = max(1.0, self.scene.ball.radius)  # spin x radius vs speed: bound both by one test
         xfrc = d.xfrc_applied[self._ball_body]
+        b, decel = self.scene.ball, self.scene.turf.rolling_deceleration
         for _ in range(n_steps):
             d.qfrc_applied[ds] = servo_torque(np, q_ref, d.qpos[qs], d.qvel[ds], kp, kd, stall, no_load)
             if d.qpos[bz] <= touch and np.abs(d.qvel[bv]).max() * rmax >= AT_REST:
-                f, t = self.turf_wrench()
+                pos, vel, angvel = self.ball_state()
+                f, t = rolling_resistance_floats(pos, vel, angvel, b.radius, b.mass, b.inertia, decel)
                 xfrc[:3] = f
                 xfrc[3:] = t
             elif xfrc.any():

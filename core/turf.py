@@ -8,6 +8,8 @@ friction for anything. Engine-native rolling friction is off everywhere.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 CONTACT_SLACK = 0.005  # m above the radius that still counts as touching
@@ -32,6 +34,27 @@ def rolling_resistance(xp, pos, vel, angvel, radius, mass, inertia, decel):
     spin_fade = xp.clip(xp.abs(spin) * radius / SPEED_EPS, 0.0, 1.0)
     torque = -inertia * decel / radius * xp.where(touching & moving, spin_fade, 0.0) * xp.sign(spin) * roll_axis
     return force, torque
+
+
+def rolling_resistance_floats(pos, vel, angvel, radius, mass, inertia, decel):
+    """`rolling_resistance` for one ball on CPU, in Python floats: the same formula
+    without numpy's per-call cost on 3-vectors (it runs at every physics step)."""
+    vx, vy = float(vel[0]), float(vel[1])
+    wx, wy, wz = float(angvel[0]), float(angvel[1]), float(angvel[2])
+    if pos[2] > radius + CONTACT_SLACK:
+        return (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+    speed = math.sqrt(vx * vx + vy * vy)
+    if speed < AT_REST and math.sqrt(wx * wx + wy * wy) * radius < AT_REST:
+        return (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+    fade = min(max(speed / SPEED_EPS, 0.0), 1.0)
+    s = max(speed, 1e-9)
+    dx, dy = vx / s, vy / s
+    f = -mass * decel * fade
+    ax, ay = -dy, dx  # rolling axis z x d
+    spin = wx * ax + wy * ay
+    spin_fade = min(max(abs(spin) * radius / SPEED_EPS, 0.0), 1.0)
+    t = -inertia * decel / radius * spin_fade * math.copysign(1.0, spin) if spin != 0.0 else 0.0
+    return (f * dx, f * dy, 0.0), (t * ax, t * ay, 0.0)
 
 
 def rolling_distance(speed: float, decel: float) -> float:

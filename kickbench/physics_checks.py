@@ -97,14 +97,14 @@ def effective_inertia(b: Backend, joint: str, pose: tuple[float, float]) -> floa
     q[JOINT_NAMES.index("r_hip_pitch")], q[JOINT_NAMES.index("r_knee_pitch")] = pose
     k = JOINT_NAMES.index(joint)
     acc = []
-    for torque in (2.0, 4.0):
+    for torque in (10.0, 20.0):  # well above friction loss, so other joints slip freely too
         b.reset(ResetState(base_pos=np.array([0.0, 0.0, 5.0]), base_quat=np.array([1.0, 0, 0, 0]), joint_q=q,
                            ball_pos=np.array([5.0, 5.0, 0.11])))
         tau = np.zeros(N_JOINTS)
         tau[k] = torque
         b.step(tau, np.zeros(3), np.zeros(3))
         acc.append(b.joint_state()[1][k] / b.timestep)
-    return 2.0 / (acc[1] - acc[0])
+    return 10.0 / (acc[1] - acc[0])
 
 
 def reference_inertia(scene, joint: str, pose) -> float:

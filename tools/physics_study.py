@@ -1,0 +1,94 @@
+"""Ball, turf and leg physics of every installed engine against the description,
+and the CPU cost of the chosen timestep: the numbers behind the conformance suite
+(tests/test_conformance.py, tests/test_strike.py) in one table.
+
+    python tools/physics_study.py [--out reports/physics]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from dataclasses import replace
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+from kickbench import physics_checks as pc  # noqa: E402
+from kickbench.backends.registry import backend_info, get_backend  # noqa: E402
+from kickbench.core.robot import Scene  # noqa: E402
+
+
+def engine_row(name: str, scene: Scene) -> dict:
+    b = get_backend(name)
+    b.build(scene)
+    drops = pc.drop_phases(b, 1.0, 20)
+    e = [d.restitution for d in drops]
+    other = {h: [d.restitution for d in pc.drop_phases(b, h, 5, duration=2.0)] for h in (0.3, 0.5, 1.5)}
+    mu, hop = pc.sliding_friction(b)
+    inertia = {f"{j}@{p}": pc.effective_inertia(b, j, q) for j in ("r_hip_pitch", "r_knee_pitch")
+               for p, q in pc.INERTIA_POSES.items()}
+    return dict(engine=name, version=backend_info(name).version, e_min=min(e), e_max=max(e),
+                e_by_height={str(h): [min(v), max(v)] for h, v in other.items()},
+                contact_ms=1e3 * float(np.mean([d.contact_time for d in drops])), mu_eff=mu, hop_mm=1e3 * hop,
+                inertia=inertia)
+
+
+def kick_cost(timestep: float, trials: int = 2) -> float:
+    """Simulated seconds per wall second of paper_table1 kick trials on MuJoCo, one core."""
+    from kickbench.kick_trial import run_kick
+    from kickbench.runner import trial_seed
+    from kickbench.scenario import load
+    from kickbench.trials import controller_for, scene_for
+    sc = replace(load(Path(__file__).resolve().parents[1] / "scenarios" / "paper_table1.toml"), timestep=timestep)
+    b = get_backend("mujoco")
+    b.build(scene_for(sc))
+    ctrl = controller_for(sc)
+    sim = wall = 0.0
+    for ci, kick in enumerate(sc.kicks):
+        for t in range(trials):
+            t0 = time.perf_counter()
+            row = run_kick(b, sc, kick, 0, t, trial_seed(sc, ci, 0, t), controller=ctrl)
+            wall += time.perf_counter() - t0
+            sim += row.sim_time_s
+    return sim / wall
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--out", default="reports/physics")
+    args = ap.parse_args()
+    scene = Scene()
+    ref = {f"{j}@{p}": pc.reference_inertia(scene, j, q) for j in ("r_hip_pitch", "r_knee_pitch")
+           for p, q in pc.INERTIA_POSES.items()}
+    rows = [engine_row(n, scene) for n in ("mujoco", "pybullet", "dart") if backend_info(n).available]
+    cost = {str(dt): kick_cost(dt) for dt in (scene.timestep, 2 * scene.timestep)}  # interleaving not needed: ratio
+    lines = [f"# Engine physics against the description (ball e = {scene.ball.restitution}, mu = {scene.turf.friction}, "
+             f"timestep {scene.timestep} s)", "",
+             "| engine | e, 1 m drop, 20 impact phases | e at 0.3 / 0.5 / 1.5 m | contact (ms) | sliding mu_eff | hop (mm) |",
+             "|---|---|---|---|---|---|"]
+    for r in rows:
+        eh = " / ".join(f"{a:.3f}-{b:.3f}" for a, b in r["e_by_height"].values())
+        lines.append(f"| {r['engine']} {r['version']} | {r['e_min']:.3f}-{r['e_max']:.3f} | {eh} | {r['contact_ms']:.1f} "
+                     f"| {r['mu_eff']:.3f} | {r['hop_mm']:.2f} |")
+    lines += ["", "Effective joint inertia (kg m^2; torque / acceleration from rest, free fall) against the "
+              "description's 1 / (M^-1)_jj:", "", "| joint @ pose | description | " +
+              " | ".join(r["engine"] for r in rows) + " |", "|---|---|" + "---|" * len(rows)]
+    for k, v in ref.items():
+        lines.append(f"| {k} | {v:.4f} | " + " | ".join(f"{r['inertia'][k]:.4f} ({100 * (r['inertia'][k] / v - 1):+.1f} %)"
+                                                      for r in rows) + " |")
+    lines += ["", "MuJoCo kick trials (paper_table1, 2 trials per case, one core, same process):", ""]
+    lines += [f"- timestep {dt} s: {v:.1f} x real time" for dt, v in cost.items()]
+    text = "\n".join(lines) + "\n"
+    print(text)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "physics.md").write_text(text)
+    (out / "physics.json").write_text(json.dumps(dict(engines=rows, reference_inertia=ref, kick_rtf=cost), indent=1))
+
+
+if __name__ == "__main__":
+    main()
