@@ -12,10 +12,13 @@ here comes from a measurable property of a size-5 ball:
 - Onset. Soft constraints switch on between two steps; with full impedance at
   zero depth the first step's penetration stores spring energy that depends on
   where in the step the impact began (e ranged 0.59-0.93 over impact phases at
-  2 ms). The impedance therefore ramps from 0.01 to 0.99 over the first 5 mm
-  (power 2), as the contact patch of a real ball grows: the force starts from
-  zero, and with a 1 ms step the rebound varies by less than 0.01 over impact
-  phases (tests/test_conformance.py, tools/contact_study.py).
+  2 ms). The impedance therefore ramps linearly from 0.2 to 0.99 over the first
+  4 mm, as the contact patch of a real ball grows, and the step is 1 ms: the
+  rebound then stays within 0.584-0.631 over 20 impact phases at every drop
+  height from 0.15 to 1.4 m (impacts at 1.3-5 m/s). A ramp from 0.01 over 5 mm
+  (power 2) was flatter in phase but more elastic at slow impacts (0.65 at
+  1.3 m/s), unlike the coefficient the hard-contact engines apply
+  (tests/test_conformance.py, tools/physics_study.py).
 - Damping from the drop test. The dampratio is found by bisection so that a
   1 m drop onto the turf rebounds with the configured restitution; the
   timeconst then follows from omega (timeconst = 1 / (omega dampratio)).
@@ -30,7 +33,7 @@ import math
 from dataclasses import dataclass
 from functools import lru_cache
 
-BALL_SOLIMP = (0.01, 0.99, 0.005, 0.5, 2.0)  # dmin, dmax, width (m), midpoint, power
+BALL_SOLIMP = (0.2, 0.99, 0.004, 0.5, 1.0)  # dmin, dmax, width (m), midpoint, power (1: linear)
 DROP_HEIGHT = 1.0  # m, centre height of the calibration drop
 DROP_PHASES = 4  # impact phases averaged by the calibration
 

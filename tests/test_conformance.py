@@ -224,7 +224,7 @@ def test_rolling_deceleration(backend):
     assert 0.0 < t[k0] < 0.5, "the ball never reached pure rolling"
     assert speed[k0] == pytest.approx(2.0, abs=0.1)
     sel = t > t[k0] + 0.2
-    # A soft contact rolls on a radius a little below r (MuJoCo's ball sits 1.3 mm deep).
+    # A soft contact rolls on a radius a little below r (MuJoCo's ball sits in the turf a little).
     assert np.abs(slip[sel] / speed[sel]).max() < 0.01
     settled = t > 0.2  # a soft contact (MuJoCo) starts a few mm deep and lifts the ball that much
     assert np.all(np.array([s[0][2] for s in states])[settled] < r + 0.005)  # stays on the turf
