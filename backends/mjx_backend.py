@@ -25,8 +25,12 @@ fall) are in `MjxOptions`; `MjxOptions.settings()` / `MjxBackend.settings()` giv
 the dict a report prints. MJX runs in float32 unless ``jax_enable_x64`` is set.
 
 Per-trial outputs (`BatchResult`) are computed on the device and are enough for a
-kick: ball distance (final minus start, horizontal), launch speed (max ball
-speed), ball-robot contact (which geoms, first time), fall and divergence.
+kick: ball distance (final minus start, horizontal), ball-robot contact (which
+geoms, first time), fall and divergence, and the kick metrics of
+kickbench.kick_metrics, evaluated inside the physics sub-step scan with the same
+functions and sampling rule as the CPU loop (every physics step of a tick that
+`kick_metrics.fine` asks for, once per tick otherwise), so CPU and MJX rows mean
+the same.
 """
 from __future__ import annotations
 
@@ -41,10 +45,10 @@ from ..core import turf
 from ..core.controller import Controller, CtrlState, Obs
 from ..core.gait import Plan
 from ..core.kinematics import quat_to_mat
-from ..core.mjcf import BALL_CONTACT_GEOMS, scene_mjcf
-from ..core.kinematics import hip_point, leg_fk
-from ..core.robot import ANKLE_TO_SOLE, FOOT_HEIGHT, FOOT_TIP_X, JOINT_NAMES, LEG_JOINTS, Scene
+from ..core.mjcf import BALL_CONTACT_GEOMS, compile_scene
+from ..core.robot import JOINT_NAMES, LEG_JOINTS, Scene
 from ..core.servo import ServoParams, servo_params, servo_torque
+from .. import kick_metrics as km
 from .base import Backend, Observation, ResetState
 
 # Same thresholds as kickbench.sim (imported lazily there would be circular-safe,
@@ -54,14 +58,14 @@ FALL_TILT = math.radians(45.0)
 DIVERGED_SPEED = 100.0
 
 FIDELITY: dict[str, str] = {
-    "armature": "native: dof_armature, 0.015 kg m^2 per servo (same MJCF as MuJoCo)",
+    "armature": "as MuJoCo: child-link inertia about the joint axis (core.mjcf.compile_scene)",
     "joint damping": "native; explicit by default (Euler, eulerdamp off), implicit with implicitfast or eulerdamp",
     "joint friction loss": "native frictionloss constraint",
     "joint limits": "native soft limit constraints",
-    "restitution": "as MuJoCo: under-damped soft ball contact solref from core.calibration",
+    "restitution": "as MuJoCo: the ball's soft contact from its pressure and a drop test (core.calibration)",
     "friction combination": "explicit ball <pair>s (turf friction); robot-floor uses the geoms' friction",
     "rolling friction": "off (condim 3); rolling resistance is the core turf model's force and torque",
-    "contact model": "soft, pyramidal cone, Newton (or CG) with a fixed small iteration budget, float32",
+    "contact model": "soft, elliptic cone, impratio 10, Newton (or CG) with a fixed small iteration budget, float32",
 }
 
 ROBOT_FLOOR_GEOMS_ALL = "all"
@@ -142,7 +146,7 @@ class BatchResult:
     """Per-trial outcomes (numpy, leading dim = trials). Positions are world frame.
 
     Frozen at the fall / divergence tick: trunk_final, trunk_quat_final, ball_final,
-    ball_max_speed(_time), ball_touch*, sim_time.
+    ball_max_speed(_time), ball_touch*, kick, sim_time.
     """
 
     fell: np.ndarray  # (B,) bool
@@ -156,7 +160,7 @@ class BatchResult:
     ball_start: np.ndarray  # (B, 3)
     ball_final: np.ndarray  # (B, 3)
     ball_final_speed: np.ndarray  # (B,) |v| of the ball at the end (or the frozen tick), m/s
-    ball_max_speed: np.ndarray  # (B,) max |v| of the ball over all physics steps, m/s
+    ball_max_speed: np.ndarray  # (B,) max |v| of the ball over all physics steps, m/s (not a launch speed)
     ball_max_speed_time: np.ndarray  # (B,) s
     ball_touch: np.ndarray  # (B,) bool: the ball touched a robot geom (penetrating contact)
     ball_touch_geoms: np.ndarray  # (B, 4) bool, order `touch_geom_names`
@@ -164,6 +168,7 @@ class BatchResult:
     unreachable_ticks: np.ndarray  # (B,) ticks where the leg IK target was out of reach
     ball_placed: np.ndarray | None = None  # (B,) bool: a BallPlacement happened
     ball_place_time: np.ndarray | None = None  # (B,) s, nan if not placed
+    kick: dict = field(default_factory=dict)  # kick_metrics.summary keys -> (B,) arrays (nan: not measured)
     record_t: np.ndarray | None = None  # (R,) times of the decimated series
     ball_traj: np.ndarray | None = None  # (B, R, 3), not frozen
     trunk_traj: np.ndarray | None = None  # (B, R, 3), not frozen
@@ -195,7 +200,8 @@ class BatchResult:
 
     @property
     def launch_speed(self) -> np.ndarray:
-        return self.ball_max_speed
+        """3-D ball speed at the end of the first foot-ball contact (kick_metrics)."""
+        return self.kick.get("ball_speed3d_after_contact", np.full(self.n_trials, np.nan))
 
     @property
     def trunk_displacement(self) -> np.ndarray:
@@ -206,6 +212,7 @@ class BatchResult:
         for k, v in self.__dict__.items():
             if isinstance(v, np.ndarray) and v.ndim >= 1 and v.shape[0] == self.n_trials and k != "record_t":
                 out[k] = v[i]
+        out.update({f"kick_{k}": v[i] for k, v in self.kick.items()})
         out["ball_distance"] = float(self.ball_distance[i])
         return out
 
@@ -219,6 +226,7 @@ class BallPlacement:
     side: Any  # (B,) 0 left / 1 right (core.gait.LEFT / RIGHT)
     offset: Any  # (B, 2) m, (forward, left) of the foot tip in the heading frame
     yaw: Any  # (B,) rad, heading
+    window_end: Any = math.inf  # (B,) s: last kick-metrics sample (kick_trial.kick_window_end); leg = side
 
 
 def stack_plans(plans: list[Plan]) -> Plan:
@@ -263,9 +271,8 @@ class MjxBackend(Backend):
         o = self.options
         self._mj, self._mjx, self._jax = mujoco, mjx, jax
         self.scene = scene
-        self.xml = scene_mjcf(scene, solver=o.solver, iterations=o.iterations, integrator=o.integrator,
-                              **mjcf_options)
-        m = mujoco.MjModel.from_xml_string(self.xml)
+        m, self.xml = compile_scene(scene, solver=o.solver, iterations=o.iterations, integrator=o.integrator,
+                                    **mjcf_options)
         m.opt.ls_iterations = o.ls_iterations
         if o.tolerance is not None:
             m.opt.tolerance = o.tolerance
@@ -399,23 +406,26 @@ class MjxBackend(Backend):
         cos_tilt = math.cos(FALL_TILT)
         n_rec = n_ticks // record_every + 1 if record_every > 0 else 0
         legs = [np.array([qadr[JOINT_NAMES.index(f"{p}_{j}")] for j in LEG_JOINTS]) for p in "lr"]
-        hips = [np.asarray(hip_point(s_), float) for s_ in ("left", "right")]
-        tip_local = np.array([FOOT_TIP_X, 0.0, -ANKLE_TO_SOLE + FOOT_HEIGHT / 2])
+
+        def kick_sample(d, t, side):
+            """kick_metrics.Sample of the state `d` for the leg `side` (0 left, 1 right)."""
+            leg_q = jnp.where(side == 0, d.qpos[legs[0]], d.qpos[legs[1]])
+            angvel = quat_to_mat(jnp, d.qpos[bq + 3:bq + 7]) @ d.qvel[bd + 3:bd + 6]  # body -> world
+            return km.Sample(t, d.qpos[rq:rq + 3], d.qpos[rq + 3:rq + 7], leg_q, d.qpos[bq:bq + 3],
+                             d.qvel[bd:bd + 3], angvel)
 
         def foot_tip(qpos, side):
-            """World foot-tip point of leg `side` (0 left, 1 right) from the measured
-            base pose and joint angles (as kickbench.kick_trial.measured_foot)."""
-            r_base = quat_to_mat(jnp, qpos[rq + 3:rq + 7])
-            tips = []
-            for k in range(2):
-                ankle, r_foot = leg_fk(jnp, qpos[legs[k]])
-                ankle_w = qpos[rq:rq + 3] + r_base @ (hips[k] + ankle)
-                tips.append(ankle_w + r_base @ r_foot @ tip_local)
-            return jnp.where(side == 0, tips[0], tips[1])
+            """World foot-tip point of leg `side` from the measured base pose and joint
+            angles (as kickbench.kick_trial.measured_foot)."""
+            leg_q = jnp.where(side == 0, qpos[legs[0]], qpos[legs[1]])
+            return km.leg_geoms(jnp, qpos[rq:rq + 3], qpos[rq + 3:rq + 7], leg_q, side)[3]
+
+        def select(take, new, old):
+            return type(old)(*(jnp.where(take, a, b) for a, b in zip(new, old)))
 
         def one(mx, dx0, plan, qpos0, qvel0, place):
             fdt = qpos0.dtype
-            place_t, place_side, place_off, place_yaw = place
+            place_t, place_side, place_off, place_yaw, window_end = place
             d = dx0.replace(qpos=qpos0, qvel=qvel0)
             cs = controller.init_state(jnp, plan)
             cs = CtrlState(*(jnp.asarray(x, fdt) for x in cs))
@@ -432,6 +442,7 @@ class MjxBackend(Backend):
                 ball_touch_geoms=jnp.zeros(4, bool), ball_first_touch_time=nan,
                 ball_placed=jnp.asarray(False), ball_place_time=nan,
                 unreachable_ticks=jnp.asarray(0, jnp.int32),
+                kick=km.init(jnp, place_side, radius, -jnp.inf, qpos0[bq:bq + 3]),  # inactive until placed
             )
             if n_rec:
                 out["ball_traj"] = jnp.zeros((n_rec, 3), fdt).at[0].set(qpos0[bq:bq + 3])
@@ -449,19 +460,25 @@ class MjxBackend(Backend):
                 q_ref = q_ref.astype(fdt)
                 alive = ~out["done"]
 
+                # Kick metrics: every physics step of this tick if kick_metrics.fine
+                # says so now, else its last step (kickbench.kick_trial's rule).
+                fine = km.fine(jnp, out["kick"])
+
                 def sub(c, k):
-                    d, vmax, vmax_t, touch, touch_t = c
+                    d, vmax, vmax_t, touch, touch_t, kick = c
                     d, speed, touch_now, _ = phys(mx, d, q_ref)
                     t_after = t0 + ((k + 1) * h).astype(fdt)
+                    sampled = km.update(jnp, kick, kick_sample(d, t_after, kick.side))
+                    kick = select(fine | (k == decimation - 1), sampled, kick)
                     vmax_t = jnp.where(speed > vmax, t_after, vmax_t)
                     vmax = jnp.maximum(vmax, speed)
                     first = jnp.any(touch_now) & jnp.isnan(touch_t)
                     touch_t = jnp.where(first, t0 + (k * h).astype(fdt), touch_t)
-                    return (d, vmax, vmax_t, touch | touch_now, touch_t), None
+                    return (d, vmax, vmax_t, touch | touch_now, touch_t, kick), None
 
                 c0 = (d, out["ball_max_speed"], out["ball_max_speed_time"], out["ball_touch_geoms"],
-                      out["ball_first_touch_time"])
-                (d, vmax, vmax_t, touch, touch_t), _ = jax.lax.scan(sub, c0, jnp.arange(decimation))
+                      out["ball_first_touch_time"], out["kick"])
+                (d, vmax, vmax_t, touch, touch_t, kick), _ = jax.lax.scan(sub, c0, jnp.arange(decimation))
 
                 base = d.qpos[rq:rq + 3]
                 quat = d.qpos[rq + 3:rq + 7]
@@ -492,6 +509,7 @@ class MjxBackend(Backend):
                     ball_first_touch_time=sel(touch_t, out["ball_first_touch_time"]),
                     ball_placed=out["ball_placed"], ball_place_time=out["ball_place_time"],
                     unreachable_ticks=out["unreachable_ticks"] + (alive & info["unreachable"]).astype(jnp.int32),
+                    kick=select(ok, kick, out["kick"]),
                 )
                 # Ball placement (kick trials): after this tick, like an on_tick hook
                 # calling place_ball, at rest, offset (forward, left) in the heading
@@ -516,6 +534,7 @@ class MjxBackend(Backend):
                 new["ball_max_speed_time"] = jnp.where(now, t_now, new["ball_max_speed_time"])
                 new["ball_touch_geoms"] = new["ball_touch_geoms"] & ~now
                 new["ball_first_touch_time"] = jnp.where(now, nan, new["ball_first_touch_time"])
+                new["kick"] = select(now, km.init(jnp, place_side, radius, window_end, bpos), new["kick"])
                 if n_rec:
                     j = (i + 1) // record_every
                     w = ((i + 1) % record_every) == 0
@@ -527,6 +546,7 @@ class MjxBackend(Backend):
 
             (d, cs, out), _ = jax.lax.scan(tick, (d, cs, out), jnp.arange(n_ticks))
             del out["done"]
+            out.update({f"kick_{k}": v for k, v in km.summary(jnp, out.pop("kick")).items()})
             return out
 
         batched = jax.vmap(one, in_axes=(None, None, 0, 0, 0, 0))
@@ -553,7 +573,7 @@ class MjxBackend(Backend):
             kick_kind=S((batch, plan_size), np.int32),
             kick_param=S((batch, plan_size, _kick_params()), fd))
         t = time.perf_counter()
-        place_spec = (S((batch,), fd), S((batch,), np.int32), S((batch, 2), fd), S((batch,), fd))
+        place_spec = (S((batch,), fd), S((batch,), np.int32), S((batch, 2), fd), S((batch,), fd), S((batch,), fd))
         exe = fn.lower(self.mx, self.dx0, plan_spec, S((batch, self.model.nq), fd),
                        S((batch, self.model.nv), fd), place_spec).compile()
         dt = time.perf_counter() - t
@@ -570,7 +590,9 @@ class MjxBackend(Backend):
 
         ball_pos: (B, 3) or (3,); ball_vel: initial ball linear velocity (B, 3),
         (3,) or None. record_every: > 0 records ball and trunk positions every
-        that many control ticks (BatchResult.ball_traj / trunk_traj)."""
+        that many control ticks (BatchResult.ball_traj / trunk_traj). ball_place:
+        a BallPlacement (or a (time, side, offset[, yaw[, window_end]]) tuple);
+        the kick metrics (BatchResult.kick) start with it."""
         import jax
         if self.scene is None:
             raise RuntimeError("MjxBackend.simulate_batch: call build(scene) first")
@@ -589,21 +611,23 @@ class MjxBackend(Backend):
         plans = self._plan_to_device_dtype(plans)
         fd = self.float_dtype
         if ball_place is None:
-            place = (np.full(n, np.inf, fd), np.zeros(n, np.int32), np.zeros((n, 2), fd), np.zeros(n, fd))
+            place = (np.full(n, np.inf, fd), np.zeros(n, np.int32), np.zeros((n, 2), fd), np.zeros(n, fd),
+                     np.full(n, np.inf, fd))
         else:
             bp = ball_place
             if isinstance(bp, (tuple, list)):
                 if len(bp) == 3:
                     off = np.asarray(bp[2], float)
                     bp = BallPlacement(time=bp[0], side=bp[1], offset=off[..., :2], yaw=np.zeros(n))
-                elif len(bp) == 4:
+                elif len(bp) in (4, 5):
                     bp = BallPlacement(*bp)
                 else:
-                    raise ValueError("ball_place tuple must be (time, side, offset[, yaw])")
+                    raise ValueError("ball_place tuple must be (time, side, offset[, yaw[, window_end]])")
             place = (np.broadcast_to(np.asarray(bp.time, float), (n,)).astype(fd),
                      np.broadcast_to(np.asarray(bp.side), (n,)).astype(np.int32),
                      np.broadcast_to(np.asarray(bp.offset, float), (n, 2)).astype(fd),
-                     np.broadcast_to(np.asarray(bp.yaw, float), (n,)).astype(fd))
+                     np.broadcast_to(np.asarray(bp.yaw, float), (n,)).astype(fd),
+                     np.broadcast_to(np.asarray(bp.window_end, float), (n,)).astype(fd))
         exe, compile_s = self.compile_batch(controller, chunk, n_ticks, plan_size, servo, record_every)
         outs = []
         run_s = 0.0
@@ -631,6 +655,7 @@ class MjxBackend(Backend):
             ball_touch_geoms=res["ball_touch_geoms"], ball_first_touch_time=res["ball_first_touch_time"],
             unreachable_ticks=res["unreachable_ticks"], ball_placed=res["ball_placed"],
             ball_place_time=res["ball_place_time"], record_t=rec_t, ball_traj=res.get("ball_traj"),
+            kick={key[5:]: v for key, v in res.items() if key.startswith("kick_")},
             trunk_traj=res.get("trunk_traj"), compile_time=compile_s, run_time=run_s, n_ticks=n_ticks,
             decimation=decimation, chunk_size=chunk, settings=self.settings())
 

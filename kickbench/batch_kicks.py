@@ -10,7 +10,7 @@ from typing import Iterator
 import numpy as np
 
 from .core.gait import Plan
-from .kick_trial import PARKED_BALL, REST_SPEED, setup_kick
+from .kick_trial import PARKED_BALL, REST_SPEED, kick_window_end, metric_columns, planned_foot_speed, setup_kick
 from .results import NAN, TrialRow
 from .scenario import Scenario
 from .trials import controller_for
@@ -43,9 +43,11 @@ def run_kick_cells(backend, sc: Scenario, cells, stamp: dict | None = None, chun
     for lo in range(0, len(cells), chunk):
         part = range(lo, min(lo + chunk, len(cells)))
         plans = Plan(*(np.stack(x) for x in zip(*[setups[i].plan for i in part])))
+        # (time, side, world offset, yaw 0: the offset is already in the world frame, kick-metrics window end)
         place = (np.array([float(setups[i].plan.t0[setups[i].kick_step]) for i in part]),
                  np.array([setups[i].side for i in part], np.int32),
-                 np.stack([ball_offset(setups[i]) for i in part]))
+                 np.stack([ball_offset(setups[i])[:2] for i in part]), np.zeros(len(part)),
+                 np.array([kick_window_end(setups[i]) for i in part]))
         t_wall = time.perf_counter()
         res = backend.simulate_batch(controller, plans, np.asarray(PARKED_BALL), duration, ball_place=place,
                                      chunk_size=len(part))
@@ -74,8 +76,8 @@ def _row(sc, backend_name, kick, cell, seed, su, res, j, wall, stamp, controller
         distance_travelled_m=float(np.hypot(*trunk)), ball_x_b_m=su.x_b, ball_lateral_m=su.lateral,
         ball_angle_rad=su.angle, contact=touched, ball_distance_m=dist if touched else 0.0,
         ball_at_rest=bool(sim >= walk_end and res.ball_final_speed[j] < REST_SPEED),
-        launch_speed_mps=float(res.ball_max_speed[j]) if touched else 0.0, launch_elevation_deg=NAN,
-        direction_error_deg=direction, peak_foot_speed_mps=NAN, kick_duration_s=su.t_k,
+        direction_error_deg=direction, kick_duration_s=su.t_k,
         kick_step_hz=1.0 / su.step_duration, omega_k=mi.omega_k if mi else NAN, alpha_k=mi.alpha_k if mi else NAN,
-        theta_k=mi.theta_k if mi else NAN)
+        theta_k=mi.theta_k if mi else NAN,
+        **metric_columns({k: v[j] for k, v in res.kick.items()}, planned_foot_speed(su)))
     return replace(row, engine_version=stamp.get("engines", {}).get(backend_name, ""), commit=stamp.get("commit", ""))

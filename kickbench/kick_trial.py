@@ -8,11 +8,12 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from . import kick_metrics as km
 from .core import kicks
 from .core.controller import Controller
-from .core.gait import LEFT, RIGHT, Plan, foot_poses, plan_steps
+from .core.gait import LEFT, RIGHT, Plan, plan_steps, smoothstep5
 from .core.kinematics import hip_point, leg_fk, quat_to_mat
-from .core.robot import ANKLE_TO_SOLE, FOOT_HEIGHT, FOOT_LENGTH, FOOT_TIP_X, FOOT_X_OFFSET, JOINT_NAMES, LEG_JOINTS
+from .core.robot import ANKLE_TO_SOLE, FOOT_HEIGHT, FOOT_LENGTH, FOOT_TIP_X, JOINT_NAMES, LEG_JOINTS
 from .core.turf import CONTACT_SLACK
 from .kick_scenario import KickApproach, KickGait, Placements
 from .results import NAN, TrialRow
@@ -127,9 +128,42 @@ def measured_foot(obs, side: int):
     return ankle_w, tip_w
 
 
+def planned_foot_path(su: KickSetup, ts: np.ndarray) -> np.ndarray:
+    """Planned centre (T, 3) of the kicking foot at times `ts` inside the kick step:
+    core.gait.foot_poses' swing plus the kick offset along the foot's heading, as
+    the controller builds it (vectorised over time)."""
+    k, p = su.kick_step, su.plan
+    tau = ts - p.t0[k]
+    s = np.clip((tau - p.ds[k]) / max(float(p.dur[k] - p.ds[k]), 1e-6), 0.0, 1.0)
+    f0, f1 = p.foot_from[k, su.side], p.foot_to[k, su.side]
+    xy_yaw = f0 + (f1 - f0) * smoothstep5(s)[:, None]
+    z = p.lift[k] * 0.5 * (1.0 - np.cos(2.0 * np.pi * s))
+    dx, dz, _ = kicks.swing_offset(np, p.kick_kind[k], p.kick_param[k], tau)
+    yaw = xy_yaw[:, 2]
+    return np.stack([xy_yaw[:, 0] + np.cos(yaw) * dx, xy_yaw[:, 1] + np.sin(yaw) * dx, z + dz], axis=1)
+
+
+def planned_foot_speed(su: KickSetup) -> float:
+    """Planned foot speed of the kick: omega_k (z_h - r_b) for the maximum-impulse
+    kick (the lever of Eq. 9); for the waveform, the planned foot's peak speed while
+    it moves forward (1 ms differences of planned_foot_path over the kick step)."""
+    if su.mi is not None:
+        return su.mi.omega_k * su.mi.radius
+    t0 = float(su.plan.t0[su.kick_step])
+    v = np.diff(planned_foot_path(su, np.arange(t0, t0 + su.step_duration, 1e-3)), axis=0) / 1e-3
+    forward = v[:, :2] @ np.array([math.cos(su.heading), math.sin(su.heading)]) > 0.0
+    return float(np.linalg.norm(v[forward], axis=1).max()) if forward.any() else NAN
+
+
+def kick_window_end(su: KickSetup) -> float:
+    """Last time the kick metrics sample: WINDOW_AFTER after the kick step ends."""
+    return float(su.plan.t0[su.kick_step] + su.step_duration) + km.WINDOW_AFTER
+
+
 @dataclass
 class KickTrace:
-    """Per-tick series of a kick trial (for metrics, the leg-angle plot and ball trajectories)."""
+    """Per-tick series of a kick trial (the ball's rest position, the leg-angle plot, ball
+    trajectories); the kick metrics come from kick_metrics, sampled per physics step."""
 
     t: list
     ball: list
@@ -150,8 +184,18 @@ def run_kick(backend, sc: Scenario, kick: KickApproach, placement: int, trial: i
     tr = KickTrace([], [], [], [], [], [])
     lever = controller.config.hip_height - sc.ball.radius
     fwd = np.array([math.cos(su.heading), math.sin(su.heading), 0.0])
-    state = {"rest_since": None, "touched": False, "placed": False}
+    state = {"rest_since": None, "touched": False, "placed": False, "metrics": None}
     t_place = float(su.plan.t0[su.kick_step])
+    legs = _leg(su.side)
+
+    def fine(t):  # physics-step sampling where kick_metrics asks for it, inside the window
+        m = state["metrics"]
+        return m is not None and t < float(m.t_end) and bool(km.fine(np, m))
+
+    def on_sample(obs):
+        if state["metrics"] is not None:
+            state["metrics"] = km.update(np, state["metrics"], km.Sample(
+                obs.t, obs.base_pos, obs.base_quat, obs.joint_q[legs], obs.ball_pos, obs.ball_vel, obs.ball_angvel))
 
     def on_tick(obs, info):
         t = obs.t
@@ -162,6 +206,7 @@ def run_kick(backend, sc: Scenario, kick: KickApproach, placement: int, trial: i
             su.ball_pos = ball_in_front(tip_w, su, sc.ball.radius)
             backend.place_ball(su.ball_pos)
             state["placed"] = True
+            state["metrics"] = km.init(np, su.side, sc.ball.radius, kick_window_end(su), su.ball_pos)
             return False
         tr.t.append(t)
         tr.ball.append(obs.ball_pos.copy())
@@ -197,27 +242,17 @@ def run_kick(backend, sc: Scenario, kick: KickApproach, placement: int, trial: i
         return t >= walk_end and resting
 
     res = simulate(backend, controller, su.plan, kg.timeout_s, ball_pos=PARKED_BALL, stop_on_fall=False,
-                   on_tick=on_tick)
+                   on_tick=on_tick, fine=fine, on_sample=on_sample)
     row = _row(sc, backend.name, kick, placement, trial, seed, su, res, tr, fwd, state, walk_end)
     return (row, tr, su) if trace else row
 
 
 def _row(sc, backend_name, kick, placement, trial, seed, su: KickSetup, res, tr: KickTrace, fwd, state, walk_end):
     ball = np.asarray(tr.ball) if tr.ball else np.zeros((1, 3))
-    vel = np.asarray(tr.ball_vel) if tr.ball_vel else np.zeros((1, 3))
-    t = np.asarray(tr.t) if tr.t else np.zeros(1)
-    tip = np.asarray(tr.tip) if tr.tip else np.zeros((1, 3))
-    speeds = np.linalg.norm(vel, axis=1)
-    i_max = int(np.argmax(speeds))
-    launch = float(speeds[i_max])
     disp = ball[-1, :2] - su.ball_pos[:2]
     dist = float(np.hypot(*disp))
     touched = bool(state["touched"])
     direction_err = math.degrees(math.atan2(fwd[0] * disp[1] - fwd[1] * disp[0], fwd[:2] @ disp)) if dist > 0.05 else NAN
-    elevation = math.degrees(math.atan2(vel[i_max, 2], math.hypot(vel[i_max, 0], vel[i_max, 1]))) if launch > TOUCH_SPEED else NAN
-    in_step = (t >= su.plan.t0[su.kick_step]) & (t <= su.plan.t0[su.kick_step] + su.step_duration)
-    foot_speed = np.linalg.norm(np.diff(tip, axis=0), axis=1) / np.maximum(np.diff(t), 1e-9) if len(t) > 1 else np.zeros(1)
-    peak_foot = float(foot_speed[in_step[1:]].max()) if len(t) > 1 and in_step[1:].any() else NAN
     at_rest = res.sim_time >= walk_end and state["rest_since"] is not None
     start_base = res.start.base_pos if res.start is not None else np.zeros(3)
     end_base = res.final.base_pos if res.final is not None else start_base
@@ -229,7 +264,22 @@ def _row(sc, backend_name, kick, placement, trial, seed, su: KickSetup, res, tr:
         real_time_factor=res.real_time_factor, walked_s=float(res.fall_time if res.fell else res.sim_time),
         distance_travelled_m=float(np.hypot(*(end_base[:2] - start_base[:2]))),
         ball_x_b_m=su.x_b, ball_lateral_m=su.lateral, ball_angle_rad=su.angle, contact=touched,
-        ball_distance_m=dist if touched else 0.0, ball_at_rest=bool(at_rest), launch_speed_mps=launch if touched else 0.0,
-        launch_elevation_deg=elevation, direction_error_deg=direction_err, peak_foot_speed_mps=peak_foot,
+        ball_distance_m=dist if touched else 0.0, ball_at_rest=bool(at_rest), direction_error_deg=direction_err,
         kick_duration_s=su.t_k, kick_step_hz=1.0 / su.step_duration,
-        omega_k=mi.omega_k if mi else NAN, alpha_k=mi.alpha_k if mi else NAN, theta_k=mi.theta_k if mi else NAN)
+        omega_k=mi.omega_k if mi else NAN, alpha_k=mi.alpha_k if mi else NAN, theta_k=mi.theta_k if mi else NAN,
+        **metric_columns(km.summary(np, state["metrics"]) if state["metrics"] is not None else None,
+                         planned_foot_speed(su)))
+
+
+def metric_columns(m: dict | None, planned: float) -> dict:
+    """TrialRow's kick-metric columns from kick_metrics.summary of one trial (CPU and MJX)."""
+    if m is None:
+        return dict(planned_foot_speed_mps=planned)
+    f = {k: float(v) for k, v in m.items()}
+    return dict(
+        planned_foot_speed_mps=planned, launch_speed_mps=f["ball_speed3d_after_contact"],
+        launch_elevation_deg=f["launch_elevation_deg"], peak_foot_speed_mps=f["peak_foot_speed"],
+        foot_speed_at_contact_mps=f["foot_speed_at_contact"], ball_speed_after_contact_mps=f["ball_speed_after_contact"],
+        ball_speed3d_after_contact_mps=f["ball_speed3d_after_contact"],
+        ball_spin_ratio_after_contact=f["ball_spin_ratio_after_contact"], ball_contacts=int(m["ball_contacts"]),
+        rolling_speed_mps=f["rolling_speed"], first_contact_time_s=f["first_contact_time"])

@@ -1,4 +1,5 @@
-"""Plots: the paper's Fig. 3 leg-angle plot, distance distributions, heat maps, ball paths."""
+"""Plots: the paper's Fig. 3 leg-angle plot and the "where the distance goes" figure
+(distance distributions, heat maps and ball paths are in kickbench.report)."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -45,6 +46,65 @@ def leg_angle_plot(trace, setup, out: Path, title: str = "") -> Path:
     ax.set_ylabel(r"swing angle $\theta_l$ (rad)")
     ax.set_title(title or "Maximum-impulse kick: leg swing angle", fontsize=9)
     ax.legend(loc="lower left", fontsize=8)
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out)
+    plt.close(fig)
+    return out
+
+
+def _mean_sd(v: np.ndarray) -> tuple[float, float]:
+    """Mean and SD of the finite values (nan when there are none: a missing bar)."""
+    v = v[np.isfinite(v)]
+    return (float(v.mean()), float(v.std())) if len(v) else (np.nan, np.nan)
+
+
+STAGES = (("planned_foot_speed_mps", "planned\nfoot"), ("foot_speed_at_contact_mps", "foot at\ncontact"),
+          ("ball_speed_after_contact_mps", "ball after\ncontact"), ("rolling_speed_mps", "rolling\n(end of slip)"))
+
+
+def distance_budget_plot(df, out: Path, decel: float) -> Path:
+    """Where the distance goes, per case (colour) and backend (marker): the speed at
+    each stage of the kick (mean +- SD over trials), then the distance a ball rolling
+    at the rolling speed would cover (v^2 / 2a) beside the measured distance."""
+    plt = _plt()
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+    ok = df[df.ok]
+    groups = sorted({(c, b) for b, c in zip(ok.backend, ok.case)})  # by case, then backend
+    cases = sorted({c for c, _ in groups})
+    backends = sorted({b for _, b in groups})
+    marker = dict(zip(backends, "osD^v<>p*"))
+    color = {c: f"C{i}" for i, c in enumerate(cases)}
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(11.0, 4.2), dpi=120, gridspec_kw=dict(width_ratios=(1.0, 1.1)))
+    x = np.arange(len(STAGES))
+    for j, (c, b) in enumerate(groups):
+        g = ok[(ok.backend == b) & (ok.case == c)]
+        mean, sd = np.array([_mean_sd(g[col].astype(float).to_numpy()) for col, _ in STAGES]).T
+        shift = 0.05 * (j - (len(groups) - 1) / 2)
+        ax.errorbar(x + shift, mean, yerr=sd, color=color[c], marker=marker[b], ms=4, lw=1.0, capsize=2)
+    ax.set_xticks(x, [label for _, label in STAGES], fontsize=8)
+    ax.set_ylabel("speed (m/s)")
+    ax.set_ylim(bottom=0.0)
+    ax.set_title("Speed at each stage of the kick", fontsize=9)
+    handles = [Line2D([], [], color=color[c], lw=1.5, label=c) for c in cases] + \
+              [Line2D([], [], color="k", marker=marker[b], ls="", ms=4, label=b) for b in backends]
+    ax.legend(handles=handles, fontsize=7, loc="lower left")
+    w = 0.38
+    for j, (c, b) in enumerate(groups):
+        g = ok[(ok.backend == b) & (ok.case == c)]
+        roll = g.rolling_speed_mps.astype(float).to_numpy() ** 2 / (2.0 * decel)
+        dist = g.ball_distance_m.astype(float).to_numpy()
+        for dx, v, alpha in ((-w / 2, roll, 0.35), (w / 2, dist, 1.0)):
+            m, sd = _mean_sd(v)
+            ax2.bar(j + dx, m, w, yerr=sd, color=color[c], alpha=alpha, capsize=2)
+    ax2.set_xticks(range(len(groups)), [f"{b}\n{c}" for c, b in groups], fontsize=7, rotation=35, ha="right",
+                   rotation_mode="anchor")
+    ax2.set_ylabel("m")
+    ax2.set_title(f"Distance: rolling speed's v^2 / 2a (a = {decel:.2f} m/s^2) vs measured", fontsize=9)
+    ax2.legend(handles=[Patch(color="grey", alpha=0.35, label="rolling v^2 / 2a"),
+                        Patch(color="grey", label="measured distance")], fontsize=7, loc="upper left")
+    fig.suptitle("Where the distance goes (means +- SD over trials)", fontsize=10)
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out)

@@ -8,7 +8,10 @@ from pathlib import Path
 
 import numpy as np
 
+from .core.robot import Turf
+from .core.turf import rolling_distance
 from .paper_table import LABEL, PAPER, PAPER_RATIO
+from .plots import distance_budget_plot
 from .results import TrialRow, read_rows
 
 APPROACHES = ("waveform", "max_impulse")
@@ -92,6 +95,42 @@ def paper_comparison(df) -> list[str]:
                          f"{_f(d.std(ddof=1) if len(d) > 1 else math.nan)} | {d.min():.2f} | {d.max():.2f} | "
                          f"{int(g.fell.sum())} |")
     return lines
+
+
+def budget_table(df, decel: float) -> list[str]:
+    """Where the distance goes: planned foot speed -> foot at contact -> ball after
+    contact -> rolling -> distance, means per backend and case (kick_metrics)."""
+    lines = ["| backend | case | N | planned foot (m/s) | foot at contact (m/s) | ball after contact (m/s) | "
+             "spin ratio | rolling (m/s) | roll v^2/2a (m) | distance (m) | 2+ contacts |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for (backend, case), g in df[df.ok].groupby(["backend", "case"], sort=True):
+        roll = np.array([rolling_distance(v, decel) for v in g.rolling_speed_mps.astype(float)])
+        mean = lambda col: _f(float(np.nanmean(g[col].astype(float))) if g[col].notna().any() else math.nan)  # noqa: E731
+        lines.append(f"| {backend} | {case} | {len(g)} | {mean('planned_foot_speed_mps')} | "
+                     f"{mean('foot_speed_at_contact_mps')} | {mean('ball_speed_after_contact_mps')} | "
+                     f"{mean('ball_spin_ratio_after_contact')} | {mean('rolling_speed_mps')} | "
+                     f"{_f(float(np.nanmean(roll)) if np.isfinite(roll).any() else math.nan)} | "
+                     f"{_f(g.ball_distance_m.mean())} | {int((g.ball_contacts >= 2).sum())} |")
+    return lines
+
+
+def rolling_deceleration(directory: Path) -> float:
+    """The run's turf rolling deceleration (run.json's scenario), else the default."""
+    import json
+    try:
+        return float(json.loads((directory / "run.json").read_text())["scenario"]["turf"]["rolling_deceleration"])
+    except (OSError, KeyError, TypeError, ValueError):
+        return Turf().rolling_deceleration
+
+
+BUDGET_NOTE = (
+    "Means over trials. Planned foot: omega_k (z_h - r_b) for the maximum-impulse kick (Eq. 9's lever), the "
+    "planned swing foot's peak forward speed for the waveform. Foot at contact: the kicking foot tip's speed over "
+    "the physics step into the first foot-ball contact (FK of the measured joints; contact is geometric, the "
+    "same on every engine). Ball after contact: horizontal speed when the first contact ends. Spin ratio: "
+    "r (omega x z) . v / |v|^2 then (1 rolls, 0 slides without spin). Rolling: ball speed when it stops slipping "
+    "after its last foot contact. Roll v^2/2a: the distance a ball rolling at that speed covers at the turf's "
+    "a = {a:.2f} m/s^2. 2+ contacts: trials where the foot touched the ball again (>= 5 ms apart).")
 
 
 def cost_table(df) -> list[str]:
@@ -256,6 +295,11 @@ def write_report(directory: Path, title: str | None = None) -> Path:
         heat = plot_placement_heatmaps(kicks, directory / "placement_distance.png")
         heat_fall = plot_placement_heatmaps(kicks.assign(fell=kicks.fell.astype(float)), directory / "placement_falls.png",
                                             "fell", "fall rate")
+        if kicks.foot_speed_at_contact_mps.notna().any():  # rows older than kick_metrics lack these columns
+            decel = rolling_deceleration(directory)
+            lines += ["## Where the distance goes", "", *budget_table(kicks, decel), "", BUDGET_NOTE.format(a=decel), "",
+                      "![distance_budget](distance_budget.png)", ""]
+            distance_budget_plot(kicks, directory / "distance_budget.png", decel)
         lines += ["## Plots", ""]
         for p in [*plots, heat, heat_fall]:
             if p is not None:
@@ -279,8 +323,10 @@ def write_report(directory: Path, title: str | None = None) -> Path:
               "- The ball is placed x_b ahead of the kicking foot's measured tip when the kick step begins, as a "
               "robot that has approached the ball would see it; placement noise is added then.",
               "- After a fall, CPU backends keep simulating and measure the ball where it stops; MJX freezes the "
-              "trial's outcome (ball included) at the fall tick. MJX rows have no launch elevation or peak foot "
-              "speed. No trial in the shipped reports fell, so their distances are unaffected.",
+              "trial's outcome (ball included) at the fall tick. No trial in the shipped reports fell, so their "
+              "distances are unaffected.",
+              "- Launch speed, launch elevation and peak foot speed are kick_metrics' (end of the first contact; "
+              "up to the first contact); rows written before it hold the older maxima over 10 ms ticks.",
               ""]
     out = directory / "report.md"
     out.write_text("\n".join(lines))

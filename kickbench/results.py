@@ -39,10 +39,23 @@ class TrialRow:
     contact: bool = False  # the kicking foot (or shank) touched the ball
     ball_distance_m: float = NAN  # ball travel, start to rest (or timeout)
     ball_at_rest: bool = False
-    launch_speed_mps: float = NAN
-    launch_elevation_deg: float = NAN
-    direction_error_deg: float = NAN
-    peak_foot_speed_mps: float = NAN
+    # Kick metrics (kickbench.kick_metrics, the same definition on CPU engines and MJX):
+    # sampled every physics step from the ball's placement until WINDOW_AFTER (1 s)
+    # after the kick step ends, or until all are measured and the ball is out of reach.
+    # Contact is geometric: ball centre within radius + 2 mm of the kicking foot's box
+    # or shank capsule, from FK of the measured base pose and joint angles.
+    launch_speed_mps: float = NAN  # = ball_speed3d_after_contact_mps (3-D speed at the end of the first contact)
+    launch_elevation_deg: float = NAN  # elevation of the ball velocity at the end of the first contact
+    direction_error_deg: float = NAN  # direction of the ball's travel (start to rest) from the heading
+    peak_foot_speed_mps: float = NAN  # largest foot-tip speed from placement up to the first contact
+    planned_foot_speed_mps: float = NAN  # max impulse: omega_k (z_h - r_b); waveform: planned peak forward foot speed
+    foot_speed_at_contact_mps: float = NAN  # foot-tip speed over the physics step into the first contact
+    ball_speed_after_contact_mps: float = NAN  # horizontal ball speed at the end of the first contact
+    ball_speed3d_after_contact_mps: float = NAN  # 3-D ball speed at the end of the first contact
+    ball_spin_ratio_after_contact: float = NAN  # r (omega x z) . v_h / |v_h|^2 then: 1 rolls, 0 slides without spin
+    ball_contacts: int = 0  # separate foot-ball contacts (out of contact >= 5 ms in between)
+    rolling_speed_mps: float = NAN  # horizontal ball speed when it stops slipping (< 0.05 m/s) after the last contact
+    first_contact_time_s: float = NAN  # sim time of the first foot-ball contact
     kick_duration_s: float = NAN  # t_k
     kick_step_hz: float = NAN  # 1 / duration of the kick step
     omega_k: float = NAN

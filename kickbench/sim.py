@@ -100,10 +100,13 @@ def initial_state(controller: Controller, plan: Plan, ball_pos) -> ResetState:
 
 def simulate(backend: Backend, controller: Controller, plan: Plan, duration: float,
              ball_pos=(3.0, 0.0, 0.11), servo: ServoParams | None = None, record: bool = False,
-             stop_on_fall: bool = True, on_tick=None) -> SimResult:
+             stop_on_fall: bool = True, on_tick=None, fine=None, on_sample=None) -> SimResult:
     """Walk `plan` for `duration` s of simulated time. A fall ends the run (when
     `stop_on_fall`); a diverging simulation is reported in `error`, never raised.
-    `on_tick(obs, info)` may return True to stop early."""
+    `on_tick(obs, info)` may return True to stop early. `on_sample(obs)` is called
+    after every physics step of a tick for which `fine(t)` is True at its start
+    (that tick runs one step at a time: the same physics, observed each step), and
+    once at the end of every other tick."""
     servo = servo or servo_params(controller.robot)
     backend.reset(initial_state(controller, plan, ball_pos))
     decimation = max(1, int(round(controller.config.dt / backend.timestep)))
@@ -118,8 +121,16 @@ def simulate(backend: Backend, controller: Controller, plan: Plan, duration: flo
             state, q_ref, info = controller.step(np, plan, state, Obs(obs.base_quat, obs.gyro))
             if rec is not None:
                 rec.append(obs, q_ref, info)
-            backend.run_servo(q_ref, servo, decimation)
-            obs = backend.observe()
+            if fine is not None and fine(obs.t):
+                for _ in range(decimation):
+                    backend.run_servo(q_ref, servo, 1)
+                    obs = backend.observe()
+                    on_sample(obs)
+            else:
+                backend.run_servo(q_ref, servo, decimation)
+                obs = backend.observe()
+                if on_sample is not None:
+                    on_sample(obs)
             check_finite(obs)
             if not fell and has_fallen(obs):
                 fell, fall_time = True, obs.t

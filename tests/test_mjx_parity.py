@@ -4,7 +4,9 @@ Runs on jax's CPU device. MJX runs in float32 (jax's default; the CPU reference 
 float64) with the backend's default speed settings (MjxOptions(): Newton, 4
 iterations, 8 line-search iterations, Euler with explicit joint damping); the
 tolerances below hold for that. One compiled shape (3 trials in chunks of 2: the last chunk
-is padded, which the test covers as well) keeps this under ~90 s on 2 cores.
+is padded, which the test covers as well) for the walks, and one for the three kicks of the
+paper scenario (the kick metrics, kickbench.kick_metrics, against the CPU rows), keep this
+under ~2 min on 2 cores.
 """
 from __future__ import annotations
 
@@ -24,6 +26,7 @@ from kickbench.backends.mujoco_backend import MujocoBackend  # noqa: E402
 from kickbench.core.controller import Controller  # noqa: E402
 from kickbench.core.gait import LEFT, RIGHT, plan_steps  # noqa: E402
 from kickbench.core.robot import Scene  # noqa: E402
+from kickbench.runner import Cell, trial_seed  # noqa: E402
 
 pytestmark = pytest.mark.engine("mjx")
 
@@ -90,7 +93,7 @@ def test_runs_in_float32_on_cpu(runs):
     assert res.settings["dtype"] == "float32"  # jax default; the CPU reference is float64
     assert res.settings["device"].startswith("cpu") or "Cpu" in res.settings["device"]
     assert not res.diverged.any()
-    assert res.n_ticks == round(DURATION / 0.01) and res.decimation == 5
+    assert res.n_ticks == round(DURATION / 0.01) and res.decimation == round(0.01 / Scene().timestep)
 
 
 def test_same_fall_outcome(runs):
@@ -123,9 +126,63 @@ def test_ball_roll_distance(runs):
     assert abs(res.ball_distance[1] - d_cpu[1]) < 0.05 * d_cpu[1]
     assert res.ball_max_speed[1] == pytest.approx(np.hypot(2.0, 0.5), rel=0.02)  # launch speed = initial push
     assert not res.ball_touch.any()  # nobody kicked
+    assert not res.ball_placed.any() and np.isnan(res.kick["foot_speed_at_contact"]).all()  # no kick window
+    assert (res.kick["ball_contacts"] == 0).all()
     # decimated trajectory ends where the final position is (no fall in trial 1)
     np.testing.assert_allclose(res.ball_traj[1, -1], res.ball_final[1], atol=1e-5)
     np.testing.assert_allclose(res.ball_traj[:, 0], res.ball_start, atol=1e-6)
+
+
+# --- kick metrics: CPU MuJoCo rows (kick_trial) against MJX rows (batch_kicks) ------------
+KICK_COLUMNS = {  # column: (relative, absolute) tolerance; the integrators differ (float32 Euler vs float64)
+    "foot_speed_at_contact_mps": (0.10, 0.0), "peak_foot_speed_mps": (0.10, 0.0),
+    "ball_speed_after_contact_mps": (0.15, 0.0), "ball_speed3d_after_contact_mps": (0.15, 0.0),
+    "rolling_speed_mps": (0.20, 0.0), "planned_foot_speed_mps": (1e-6, 0.0),
+    "ball_spin_ratio_after_contact": (0.0, 0.15), "first_contact_time_s": (0.0, 0.02),
+}
+
+
+@pytest.fixture(scope="module")
+def kick_rows():
+    """The paper scenario's three kicks (trial 0), cut off at the end of the last kick
+    window (the metrics are complete by then): CPU MuJoCo, then one MJX batch."""
+    from pathlib import Path
+
+    from kickbench.kick_trial import kick_window_end, run_kick, setup_kick
+    from kickbench.scenario import load
+    from kickbench.trials import controller_for, scene_for
+
+    sc = load(Path(__file__).resolve().parents[1] / "scenarios" / "paper_table1.toml")
+    ctrl, scene = controller_for(sc), scene_for(sc)
+    names = [w.name for w in sc.walks] + [k.name for k in sc.kicks]
+    seeds = {k.name: trial_seed(sc, names.index(k.name), 0, 0) for k in sc.kicks}
+    end = max(kick_window_end(setup_kick(sc, k, ctrl, 0, seeds[k.name])) for k in sc.kicks)
+    sc = replace(sc, kick_gait=replace(sc.kick_gait, timeout_s=round(end + 0.1, 2)))
+    be = MujocoBackend()
+    be.build(scene)
+    cpu = {k.name: run_kick(be, sc, k, 0, 0, seeds[k.name], controller=ctrl) for k in sc.kicks}
+    mb = MjxBackend(MjxOptions(), device=jax.devices("cpu")[0])
+    mb.build(scene)
+    mjx = {r.case: r for r in mb.run_cells(sc, [Cell("mjx", k.name, 0, 0) for k in sc.kicks])}
+    for name in cpu:
+        print(name, {c: (round(getattr(cpu[name], c), 3), round(getattr(mjx[name], c), 3))
+                     for c in (*KICK_COLUMNS, "ball_contacts", "ball_distance_m")})
+    return cpu, mjx
+
+
+def test_kick_metrics_match_cpu(kick_rows):
+    cpu, mjx = kick_rows
+    for name, c in cpu.items():
+        m = mjx[name]
+        assert c.ok and m.ok and not c.fell and not m.fell, name
+        assert c.ball_contacts >= 1 and m.ball_contacts >= 1, name
+        assert abs(c.ball_contacts - m.ball_contacts) <= 1, name
+        for col, (rel, tol) in KICK_COLUMNS.items():
+            a, b = getattr(c, col), getattr(m, col)
+            assert np.isfinite(a) and np.isfinite(b), (name, col)
+            assert abs(a - b) <= rel * abs(a) + tol, (name, col, a, b)
+        assert c.launch_speed_mps == c.ball_speed3d_after_contact_mps
+        assert m.launch_speed_mps == m.ball_speed3d_after_contact_mps
 
 
 @pytest.mark.slow

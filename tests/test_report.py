@@ -1,4 +1,5 @@
 """The report is generated from a small fixture trials.csv and contains the numbers."""
+import json
 import math
 import shutil
 from pathlib import Path
@@ -10,14 +11,19 @@ from kickbench.report import bootstrap_ratio, wilson, write_report
 from kickbench.results import TrialRow, append_row, read_rows
 
 
-def _row(backend, case, approach, trial, dist, fell=False):
+def _row(backend, case, approach, trial, dist, fell=False, **metrics):
     return TrialRow(scenario="fixture", backend=backend, case=case, approach=approach, placement=trial % 2, trial=trial,
                     seed=trial, ok=True, error="", fell=fell, fall_time_s=1.0 if fell else math.nan, sim_time_s=10.0,
                     wall_time_s=0.5, real_time_factor=20.0, walked_s=10.0, distance_travelled_m=0.1, ball_x_b_m=0.2,
                     ball_lateral_m=0.01 * trial, ball_angle_rad=0.0, contact=True, ball_distance_m=dist,
                     ball_at_rest=True, launch_speed_mps=2.0, launch_elevation_deg=5.0, direction_error_deg=1.0,
                     peak_foot_speed_mps=2.1, kick_duration_s=1.0, kick_step_hz=0.9, omega_k=3.87, alpha_k=20.0,
-                    theta_k=0.18, engine_version="9.9.9", commit="abc123")
+                    theta_k=0.18, engine_version="9.9.9", commit="abc123", **metrics)
+
+
+METRICS = dict(planned_foot_speed_mps=1.9, foot_speed_at_contact_mps=1.5, ball_speed_after_contact_mps=1.8,
+               ball_speed3d_after_contact_mps=1.85, ball_spin_ratio_after_contact=-0.1, rolling_speed_mps=1.2,
+               first_contact_time_s=4.4)
 
 
 @pytest.fixture
@@ -27,7 +33,8 @@ def fixture_dir(tmp_path):
     for i, dist in enumerate([2.0, 3.0, 4.0, 3.0]):
         append_row(d / "trials.csv", _row("mujoco", "waveform", "waveform", i, dist))
     for i, dist in enumerate([6.0, 5.0, 7.0, 6.0]):
-        append_row(d / "trials.csv", _row("mujoco", "max_impulse", "max_impulse", i, dist, fell=(i == 0)))
+        append_row(d / "trials.csv", _row("mujoco", "max_impulse", "max_impulse", i, dist, fell=(i == 0), **METRICS,
+                                          ball_contacts=2 if i == 1 else 1))
     return d
 
 
@@ -42,6 +49,24 @@ def test_report_contains_the_expected_numbers(fixture_dir):
     assert "Known limitations" in text and "armature" in text
     for png in ("distances.png", "ball_paths.png"):
         assert (fixture_dir / png).stat().st_size > 5000
+
+
+def test_where_the_distance_goes(fixture_dir):
+    text = write_report(fixture_dir).read_text()
+    # planned, foot at contact, ball after contact, spin ratio, rolling, 1.2^2 / (2 x 0.30), distance, 2+ contacts
+    assert "| mujoco | max_impulse | 4 | 1.90 | 1.50 | 1.80 | -0.10 | 1.20 | 2.40 | 6.00 | 1 |" in text
+    assert "| mujoco | waveform | 4 | – | – | – | – | – | – | 3.00 | 0 |" in text  # rows without the metrics
+    assert (fixture_dir / "distance_budget.png").stat().st_size > 5000
+    # the run's own turf deceleration, from run.json
+    (fixture_dir / "run.json").write_text(json.dumps({"scenario": {"turf": {"rolling_deceleration": 0.5}}}))
+    assert "| 1.20 | 1.44 | 6.00 |" in write_report(fixture_dir).read_text()
+
+
+def test_no_distance_budget_for_rows_without_kick_metrics(tmp_path):
+    append_row(tmp_path / "trials.csv", _row("mujoco", "waveform", "waveform", 0, 2.0))
+    append_row(tmp_path / "trials.csv", _row("mujoco", "waveform", "waveform", 1, 3.0))
+    text = write_report(tmp_path).read_text()
+    assert "Where the distance goes" not in text and not (tmp_path / "distance_budget.png").exists()
 
 
 def test_wilson_and_bootstrap():
