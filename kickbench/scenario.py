@@ -38,6 +38,7 @@ class BallSettings:
     radius: float = 0.11
     mass: float = 0.43
     restitution: float = 0.6
+    pressure: float = 0.8e5  # Pa, gauge: the soft engines' contact stiffness (core/calibration.py)
 
 
 @dataclass(frozen=True)
@@ -191,7 +192,9 @@ def parse(data: dict, path: str = "<scenario>") -> Scenario:
         radius=b.get("radius", float, 0.11, check=in_range(0.03, 0.3), allowed="a ball radius from 0.03 to 0.3 m"),
         mass=b.get("mass", float, 0.43, check=in_range(0.05, 2.0), allowed="a ball mass from 0.05 to 2 kg"),
         restitution=b.get("restitution", float, 0.6, check=lambda v: 0.0 < v < 1.0,
-                          allowed="a restitution strictly between 0 and 1"))
+                          allowed="a restitution strictly between 0 and 1"),
+        pressure=b.get("pressure", float, 0.8e5, check=in_range(2e4, 2e5),
+                       allowed="a gauge pressure from 20000 to 200000 Pa (FIFA: 60000-111000)"))
     b.done()
 
     t = root.sub("turf")

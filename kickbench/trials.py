@@ -14,7 +14,8 @@ from .sim import simulate
 
 
 def scene_for(sc: Scenario) -> Scene:
-    return Scene(ball=Ball(radius=sc.ball.radius, mass=sc.ball.mass, restitution=sc.ball.restitution),
+    return Scene(ball=Ball(radius=sc.ball.radius, mass=sc.ball.mass, restitution=sc.ball.restitution,
+                           pressure=sc.ball.pressure),
                  turf=Turf(rolling_deceleration=sc.turf.rolling_deceleration, friction=sc.turf.friction),
                  timestep=sc.timestep)
 
