@@ -62,6 +62,14 @@ def backend_info(name: str) -> BackendInfo:
         return BackendInfo(name, target, extra, False, f"import failed ({e}): pip install 'kickbench[{extra}]'")
 
 
+def fidelity(name: str) -> dict[str, str]:
+    """What the backend cannot represent and what it does instead: its module's
+    FIDELITY dict (empty when the module has none)."""
+    target, _ = _targets()[name]
+    module = importlib.import_module(target.partition(":")[0])
+    return dict(getattr(module, "FIDELITY", {}))
+
+
 def list_backends() -> list[BackendInfo]:
     return [backend_info(n) for n in _targets()]
 

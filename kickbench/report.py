@@ -252,15 +252,21 @@ def mjx_section(directory: Path, df) -> list[str]:
 
 
 # --- the report -----------------------------------------------------------------------
-FIDELITY_NOTE = """| what | MuJoCo / MJX | PyBullet | DART |
-|---|---|---|---|
-| armature (0.015 kg m^2 per servo) | native | not representable: added to the child link's inertia about the joint axis | not exposed by dartpy 6.20: same approximation |
-| servo torque-speed envelope | core servo model, every step | same | same |
-| rolling resistance | core turf model (force + torque), native rolling friction off | same | same (DART has none natively) |
-| restitution (ball-turf, ball-foot) | under-damped soft contact: e = 0.59 in a 1 m drop for most impact phases, up to 0.94 for some | coefficient (product of bodies), threshold 0.05 m/s | coefficient (product), threshold 0.1 m/s |
-| contact | soft, pyramidal cone | hard impulses | hard LCP, Bullet collision detector |
-| joint friction loss | constraint | velocity motor with max force = friction loss | Coulomb friction |
-"""
+def fidelity_section(directory: Path) -> list[str]:
+    """Each engine's FIDELITY (what it cannot represent and what it does instead), as
+    recorded in run.json when the run started."""
+    import json
+    try:
+        fid = json.loads((directory / "run.json").read_text()).get("fidelity") or {}
+    except (OSError, ValueError):
+        fid = {}
+    if not fid:
+        return ["Not recorded in run.json (a run older than the fidelity record); see docs/backends.md.", ""]
+    lines = []
+    for engine, items in fid.items():
+        lines += [f"**{engine}**", "", "| what | how |", "|---|---|",
+                  *(f"| {k} | {v} |" for k, v in items.items()), ""]
+    return lines
 
 
 def write_report(directory: Path, title: str | None = None) -> Path:
@@ -312,14 +318,16 @@ def write_report(directory: Path, title: str | None = None) -> Path:
         lines += ["## Walking", "", *walk_table(walks), ""]
     lines += mjx_section(directory, df)
     lines += ["## Engine cost", "", *cost_table(df), "",
-              "## Engine fidelity", "", FIDELITY_NOTE,
+              "## Engine fidelity", "", *fidelity_section(directory),
               "## Known limitations", "",
               "- The robot is a serial-leg model of the NimbRo-OP2X (parallel linkages not modelled); servo counts, "
               "armature, damping and friction loss are estimates (docs/model.md).",
               "- The gait is open-loop in position (no footstep adaptation from the measured state); walking in "
               "place drifts by centimetres per step.",
-              "- Ball-turf restitution 0.6 and rolling deceleration 0.30 m/s^2 are stated defaults, not measured "
-              "on a real pitch; the ball-foot contact uses the same contact parameters.",
+              "- Ball restitution 0.6 (turf and foot), ball-turf friction 0.8 and rolling deceleration 0.30 m/s^2 "
+              "are stated defaults, not measured on a real pitch. MuJoCo and MJX resolve each ball impact over "
+              "its physical duration (about 9 ms); PyBullet and DART as one impulse, so a servo-driven foot pushes "
+              "the ball for longer on MuJoCo (docs/backends.md).",
               "- The ball is placed x_b ahead of the kicking foot's measured tip when the kick step begins, as a "
               "robot that has approached the ball would see it; placement noise is added then.",
               "- After a fall, CPU backends keep simulating and measure the ball where it stops; MJX freezes the "

@@ -109,6 +109,11 @@ def engine_versions(backends: list[str]) -> dict[str, str]:
     return out
 
 
+def engine_fidelity(backends: list[str]) -> dict[str, dict[str, str]]:
+    from .backends.registry import backend_info, fidelity
+    return {b: fidelity(b) for b in backends if backend_info(b).available}
+
+
 def run(sc: Scenario, backends: list[str], trials: int, jobs: int, out_dir: Path | None,
         progress: bool = True) -> list[TrialRow]:
     """Run the matrix. With `out_dir`, rows already in trials.csv are skipped
@@ -127,7 +132,8 @@ def run(sc: Scenario, backends: list[str], trials: int, jobs: int, out_dir: Path
     todo = [c for c in cells if c.key() not in done]
     started = time.time()
     meta = dict(scenario=asdict(sc), backends=backends, trials=trials, jobs=jobs, commit=git_commit(),
-                engines=engine_versions(backends), host=host_info(), started=started, cells=len(cells),
+                engines=engine_versions(backends), fidelity=engine_fidelity(backends), host=host_info(),
+                started=started, cells=len(cells),
                 resumed=len(cells) - len(todo))
     if out_dir is not None:
         write_run_json(out_dir / "run.json", dict(meta, status="running"))
