@@ -63,6 +63,11 @@ FIDELITY: dict[str, str] = {
                      "ERP 0.01 position correction; MuJoCo: soft convex contact",
     "collision detector": "Bullet (native capsules; FCL would replace capsules by spheres)",
     "capsule": "CapsuleShape (height = cylinder part, as in core.urdf)",
+    "contact duration": "one impulse within 1-2 steps (1 from touch; a real ball: ~8.7 ms, MuJoCo's soft contact), "
+                        "so the drive of a foot during the contact is lost: a 200 N push on a 4 kg striker at "
+                        "1.5 m/s adds 0.072 m/s to the ball's exit speed (2.167 -> 2.239 m/s; the push of the one "
+                        "step, restituted: (1 + e) F dt / (M + m)), against 0.386 m/s on MuJoCo "
+                        "(tests/test_strike.py::test_driven_strike_contact_duration)",
 }
 
 
@@ -317,6 +322,9 @@ class DartBackend(Backend):
         if bf.any() or bt.any():
             self._ball.addExtForce(bf, np.zeros(3), False, True)
             self._ball.addExtTorque(bt, False)
+        if self._striker is not None and self.scene.striker.push != 0.0:
+            # Striker.push, +x world at its centre of mass (the body origin); world.step() clears it.
+            self._striker.addExtForce(np.array([self.scene.striker.push, 0.0, 0.0]), np.zeros(3), False, True)
         self.world.step()  # clears forces and external forces after the step
         self._reset_contacts = None
 

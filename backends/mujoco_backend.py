@@ -27,6 +27,10 @@ FIDELITY: dict[str, str] = {
     "rolling friction": "off (condim 3); rolling resistance is the core turf model's force and torque",
     "contact model": "soft, elliptic cone with impratio 10 (sliding friction within a few % of Coulomb), "
                      "Newton solver, 50 iterations, 1 ms step",
+    "contact duration": "soft, ~8.7 ms like a real ball (8 steps of 1 ms for a 1.5 m/s strike), so a driven foot "
+                        "keeps pushing the ball during it: a 200 N push on a 4 kg striker at 1.5 m/s adds 0.386 m/s "
+                        "to the ball's exit speed (2.197 -> 2.583 m/s), 5.3 times PyBullet's and DART's 0.072 m/s "
+                        "(tests/test_strike.py::test_driven_strike_contact_duration)",
 }
 
 
@@ -64,6 +68,13 @@ class MujocoBackend(Backend):
             sj = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "striker_root")
             self._striker_q, self._striker_d = m.jnt_qposadr[sj], m.jnt_dofadr[sj]
             self._striker_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "striker")
+            self._push_striker()
+
+    def _push_striker(self) -> None:
+        # Striker.push along +x world at the striker's centre of mass. xfrc_applied persists over mj_step
+        # (mj_resetData zeroes it), so it acts at every physics step, through step() and run_servo() alike.
+        self.data.xfrc_applied[self._striker_body, :] = 0.0
+        self.data.xfrc_applied[self._striker_body, 0] = self.scene.striker.push
 
     def reset(self, state: ResetState) -> None:
         mj, m, d = self._mj, self.model, self.data
@@ -85,6 +96,7 @@ class MujocoBackend(Backend):
             d.qpos[sq + 3:sq + 7] = (1.0, 0.0, 0.0, 0.0)
             if state.striker_vel is not None:
                 d.qvel[sd:sd + 3] = state.striker_vel
+            self._push_striker()
         elif state.striker_pos is not None or state.striker_vel is not None:
             self._require_striker()
         mj.mj_forward(m, d)

@@ -83,6 +83,11 @@ FIDELITY: dict[str, str] = {
                      "MuJoCo: soft convex contact",
     "capsule": "native capsule",
     "linear/angular body damping": "set to 0 (PyBullet default 0.04)",
+    "contact duration": "one impulse within 1-2 steps (1 from touch; a real ball: ~8.7 ms, MuJoCo's soft contact), "
+                        "so the drive of a foot during the contact is lost: a 200 N push on a 4 kg striker at "
+                        "1.5 m/s adds 0.072 m/s to the ball's exit speed (2.158 -> 2.230 m/s; the push of the one "
+                        "step, restituted: (1 + e) F dt / (M + m)), against 0.386 m/s on MuJoCo "
+                        "(tests/test_strike.py::test_driven_strike_contact_duration)",
 }
 
 
@@ -287,6 +292,11 @@ class PybulletBackend(Backend):
             pos, _ = p.getBasePositionAndOrientation(self.ball_id, physicsClientId=c)
             p.applyExternalForce(self.ball_id, -1, f.tolist(), pos, p.WORLD_FRAME, physicsClientId=c)
             p.applyExternalTorque(self.ball_id, -1, m.tolist(), p.WORLD_FRAME, physicsClientId=c)
+        if self.striker_id is not None and self.scene.striker.push != 0.0:
+            # Striker.push, +x world at its centre of mass (the base frame); stepSimulation clears it.
+            spos, _ = p.getBasePositionAndOrientation(self.striker_id, physicsClientId=c)
+            p.applyExternalForce(self.striker_id, -1, [self.scene.striker.push, 0.0, 0.0], spos, p.WORLD_FRAME,
+                                 physicsClientId=c)
         p.stepSimulation(physicsClientId=c)
         self._n += 1
 

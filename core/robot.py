@@ -305,6 +305,7 @@ class Striker:
 
     mass: float = 4.0  # kg
     half_extents: tuple[float, float, float] = (0.05, 0.10, 0.10)  # m; the -x/+x faces strike along x
+    push: float = 0.0  # N along +x world on its centre of mass, every physics step (a driven strike); 0: free
 
     @property
     def inertia(self) -> tuple[float, float, float]:

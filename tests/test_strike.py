@@ -21,6 +21,28 @@ and the horizontal velocities after the contact are compared with:
   friction removes only part of it during the short contact (the measured
   fraction is printed, not asserted).
 
+Driven strike (test_driven_strike_contact_duration): a kicking foot is driven
+by its servos while it touches the ball, so the contact's duration decides how
+much of the drive reaches the ball. The striker, touching the ball at reset
+and moving at v, is struck once free and once pushed by a constant F along +x
+(Striker.push). The pair gains F t of momentum; the ball's extra exit speed is
+gain = F T / (M + m) R, T the contact's duration. Linear response (first order
+in F): a push impulse F dt at time tau raises the striker's speed by F dt / M
+and the pair's centre-of-mass speed by F dt / (M + m); the contact carries the
+relative part to the exit as the free contact carries its own relative speed
+w(t) (approach positive, w(0) = v), mirrored in time: the ball gains
+F dt / (M + m) (1 - c w(T - tau) / v), where c in [0, 1] is the share of the
+push the contact passes to the relative motion (c = 1 for a spring-damper or
+an impulse; MuJoCo's soft constraint passes a share d, its impedance, straight
+through to the ball, so c = 1 - d). Averaged over the contact:
+R = 1 - (1/T) int c w / v dt, so with P and Q the free strike's compression
+and rebound (the integrals of w+ / v and w- / v over the window)
+1 - P / T <= R <= 1 + Q / T, and since -e v <= w <= v, 0 <= R <= 1 + e. An
+impulse contact (PyBullet, DART) resolves in one step, with the push of that
+step in the velocity it restitutes: R = 1 + e, T = 1 step. MuJoCo's contact
+lasts ~8 ms (the ball's pressure, core/calibration.py), so the same drive
+gives its ball several times the gain.
+
 Every case runs on each engine that imports; a missing engine is skipped with
 the extra that installs it. The timestep is the scene's.
 """
@@ -44,14 +66,14 @@ SPIN_TOL = 0.02  # central strike: |omega| r below 2 % of the exit speed
 _built: dict[tuple[str, float], Backend] = {}
 
 
-def _backend(name: str, mass: float) -> Backend:
+def _backend(name: str, mass: float, push: float = 0.0) -> Backend:
     info = backend_info(name)
     if not info.available:
         pytest.skip(f"{name}: {info.version}")
-    key = (name, mass)
+    key = (name, mass, push)
     if key not in _built:
         b = get_backend(name)
-        b.build(Scene(striker=Striker(mass=mass)))
+        b.build(Scene(striker=Striker(mass=mass, push=push)))
         _built[key] = b
     return _built[key]
 
@@ -163,3 +185,95 @@ def test_striker_interface(name):
     with pytest.raises(ValueError, match="no striker"):
         plain.reset(ResetState(base_pos=np.array([-5.0, 0.0, 0.8]), base_quat=np.array([1.0, 0.0, 0.0, 0.0]),
                                joint_q=np.zeros(N_JOINTS), ball_pos=BALL_POS.copy(), striker_pos=np.zeros(3)))
+
+
+# Driven strike: the kick's foot speed and mass scale, a push of about the peak contact force of the free
+# strike (~230 N on MuJoCo; first-order response, measured: R changes by ~1 % from F = 100 to 200 N).
+DRIVEN_MASS, DRIVEN_V, DRIVEN_PUSH = 4.0, 1.5, 200.0
+TOUCH = -1e-6  # m, striker face pressed 1 um into the ball at reset: the contact acts from the first step
+DRIVEN_AFTER = 0.005  # s after the ball's last velocity change (a pushed striker catches up within ~35 ms)
+R_TOL = 0.05  # on R: second order in F and the 1 um start
+ENGINE_GAIN_RATIO = 3.0  # soft (MuJoCo) over impulse (PyBullet, DART) gain
+_driven: dict[str, dict] = {}
+
+
+def _driven_run(b: Backend, v: float):
+    """Striker touching the resting ball, moving at v; the ball's x exit speed, the first and last step in
+    which its x speed changed (the contact force acted), and the relative approach speed after each step
+    (index 0: at reset)."""
+    sc = b.scene
+    r, hx = sc.ball.radius, sc.striker.half_extents[0]
+    b.reset(ResetState(base_pos=np.array([-5.0, 0.0, 0.8]), base_quat=np.array([1.0, 0.0, 0.0, 0.0]),
+                       joint_q=np.zeros(N_JOINTS), ball_pos=BALL_POS.copy(),
+                       striker_pos=BALL_POS + np.array([-(r + hx + TOUCH), 0.0, 0.0]),
+                       striker_vel=np.array([v, 0.0, 0.0])))
+    zero, z3 = np.zeros(N_JOINTS), np.zeros(3)
+    first = last = None
+    w, vb_prev = [v], 0.0
+    n_after = round(DRIVEN_AFTER / sc.timestep)
+    max_steps = round((0.1 + DRIVEN_AFTER) / sc.timestep)
+    for n in range(1, max_steps + 1):
+        b.step(zero, z3, z3)
+        vb, vs = b.ball_state()[1][0], b.striker_state()[1][0]
+        w.append(vs - vb)
+        if abs(vb - vb_prev) > 1e-9:
+            first = first or n
+            last = n
+        elif first is not None and n - last >= n_after:
+            break
+        vb_prev = vb
+    assert first is not None, f"{b.name}: the ball never moved in {max_steps} steps"
+    assert n - last >= n_after, f"{b.name}: ball and striker still in contact after {max_steps} steps"
+    gap = b.ball_state()[0][0] - b.striker_state()[0][0] - r - hx
+    assert gap > 0.0, f"{b.name}: the ball's speed is steady but it still touches the striker (gap {gap} m)"
+    return vb, first, last, np.array(w)
+
+
+def _driven_result(name: str) -> dict:
+    if name not in _driven:
+        free_b = _backend(name, DRIVEN_MASS)
+        driven_b = _backend(name, DRIVEN_MASS, DRIVEN_PUSH)
+        sc = free_b.scene
+        m, e, dt = sc.ball.mass, sc.ball.restitution, sc.timestep
+        M, v, F = DRIVEN_MASS, DRIVEN_V, DRIVEN_PUSH
+        vf, f1, l1, w_free = _driven_run(free_b, v)
+        vd, f2, l2, _ = _driven_run(driven_b, v)
+        T = l2 * dt  # the push acts from reset; the ball gets nothing after its last velocity change
+        window = np.concatenate([w_free[1:], np.full(max(0, l2 + 1 - len(w_free)), w_free[-1])])[:l2]
+        P = np.clip(window, 0.0, None).sum() * dt / v  # free compression (s), over the driven window
+        Q = np.clip(-window, 0.0, None).sum() * dt / v  # free rebound (s)
+        gain = vd - vf
+        _driven[name] = dict(
+            free=vf, driven=vd, gain=gain, steps_free=l1 - f1 + 1, steps=l2 - f2 + 1, first=(f1, f2), T=T,
+            R=gain / (F * T / (M + m)), lo=1.0 - P / T, hi=1.0 + Q / T, r_kv=1.0 - (P - Q) / T, e=e)
+    return _driven[name]
+
+
+def _fmt(name: str, d: dict) -> str:
+    return (f"{name} M={DRIVEN_MASS} kg v={DRIVEN_V} m/s F={DRIVEN_PUSH} N: exit free {d['free']:.4f}, driven "
+            f"{d['driven']:.4f} m/s, gain {d['gain']:.4f} m/s; contact {d['steps_free']} steps free, {d['steps']} "
+            f"driven (T = {d['T'] * 1e3:.1f} ms); R = gain / (F T / (M + m)) = {d['R']:.3f}, band from its free "
+            f"strike [{d['lo']:.3f}, {d['hi']:.3f}] +- {R_TOL} within [0, 1 + e = {1 + d['e']:.2f}], "
+            f"spring-damper value {d['r_kv']:.3f}")
+
+
+@pytest.mark.parametrize("name", _engines())
+def test_driven_strike_contact_duration(name):
+    """A push during the contact reaches the ball in proportion to the contact's duration (module doc):
+    R = gain / (F T / (M + m)) in the band that the engine's own free strike gives, and the soft contact's
+    (MuJoCo, ~8 ms) gain at least ENGINE_GAIN_RATIO times an impulse contact's (PyBullet, DART, 1 step)."""
+    d = _driven_result(name)
+    msg = _fmt(name, d)
+    print(msg)
+    assert d["first"] == (1, 1), msg  # in contact from the first step, free and driven
+    assert d["gain"] > 0.0, msg
+    assert d["lo"] - R_TOL <= d["R"] <= d["hi"] + R_TOL, msg
+    assert 0.0 <= d["R"] <= 1.0 + d["e"] + R_TOL, msg
+    others = [n for n in ENGINES if n != name and backend_info(n).available]
+    pairs = [(name, o) if name == "mujoco" else (o, name) for o in others if "mujoco" in (name, o)]
+    for soft, hard in pairs:
+        ds, dh = _driven_result(soft), _driven_result(hard)
+        ratio = ds["gain"] / dh["gain"]
+        pmsg = f"gain {soft} / {hard} = {ratio:.2f} (need >= {ENGINE_GAIN_RATIO}); {_fmt(soft, ds)}; {_fmt(hard, dh)}"
+        print(pmsg)
+        assert ratio >= ENGINE_GAIN_RATIO, pmsg
