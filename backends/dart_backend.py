@@ -43,12 +43,11 @@ FLOOR_HALF = 100.0  # m, half edge of the floor boxes
 
 FIDELITY: dict[str, str] = {
     "armature": "approximated (dartpy 6.20 has no joint armature / rotor inertia): each joint's armature "
-                "(MuJoCo dof_armature, 0.015 kg m^2 per servo) is added to its child link's rotational inertia "
+                "(0.015 kg m^2 per servo, the description's) is added to its child link's rotational inertia "
                 "about the joint axis (the link's centre-of-mass inertia diagonal component along the axis += "
                 "joint.armature; mass and centre of mass unchanged), core.urdf.inertia_with_armature, set with "
-                "BodyNode.setInertia. Unlike MuJoCo's armature, which adds to that joint's own diagonal of the "
-                "joint-space mass matrix only, this body inertia also loads the parent joints with parallel axes "
-                "and the floating base",
+                "BodyNode.setInertia. MuJoCo and MJX hold it the same way (core.mjcf.compile_scene), so every "
+                "engine integrates the same joint-space inertia",
     "joint damping": "DegreeOfFreedom damping coefficient (viscous, integrated implicitly by DART)",
     "joint friction loss": "Joint Coulomb friction (DART's JointCoulombFrictionConstraint)",
     "joint limits": "position limits with setLimitEnforcement(True) (JointLimitConstraint)",

@@ -20,9 +20,10 @@ FIDELITY: dict[str, str] = {
     "joint damping": "native, integrated implicitly",
     "joint friction loss": "native frictionloss constraint",
     "joint limits": "native soft limit constraints",
-    "restitution": "no coefficient: a soft ball contact with the stiffness of the inflated ball (2 pi r p, 8.7 ms "
-                   "contacts), an impedance ramp over the first 5 mm and a dampratio calibrated by a 1 m drop "
-                   "(core/calibration.py); 0.59-0.61 over impact phases and drop heights of 0.6-1.4 m",
+    "restitution": "no coefficient: a soft ball contact with the stiffness of the inflated ball (2 pi r p, about "
+                   "9 ms contacts), an impedance rising linearly from 0.2 to 0.99 over the first 4 mm and a dampratio "
+                   "calibrated by a 1 m drop (core/calibration.py); e = 0.584-0.609 over 20 impact phases of a 1 m drop, "
+                   "0.58-0.63 for drops from 0.15 to 1.4 m (tools/physics_study.py)",
     "friction combination": "explicit ball <pair>s (turf friction); robot-floor uses the geoms' friction",
     "rolling friction": "off (condim 3); rolling resistance is the core turf model's force and torque",
     "contact model": "soft, elliptic cone with impratio 10 (sliding friction within a few % of Coulomb), "

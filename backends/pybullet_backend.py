@@ -59,13 +59,12 @@ MAX_JOINT_VELOCITY = 1000.0  # PyBullet clamps joint and base speeds at 100 (m/s
 
 FIDELITY: dict[str, str] = {
     "armature": "approximated (PyBullet has no joint armature / reflected rotor inertia): each joint's armature "
-                "(MuJoCo dof_armature, 0.015 kg m^2 per servo) is added to its child link's rotational inertia "
+                "(0.015 kg m^2 per servo, the description's) is added to its child link's rotational inertia "
                 "about the joint axis (the link's centre-of-mass inertia diagonal component along the axis += "
                 "joint.armature; mass and centre of mass unchanged), core.urdf.inertia_with_armature, set with "
                 "changeDynamics(localInertiaDiagonal) after loading the URDF (whose importer would zero these "
-                "inertias: they break the triangle inequality). Unlike MuJoCo's armature, which adds to that "
-                "joint's own diagonal of the joint-space mass matrix only, this body inertia also loads the "
-                "parent joints with parallel axes and the floating base",
+                "inertias: they break the triangle inequality). MuJoCo and MJX hold it the same way (core.mjcf.compile_scene), "
+                "so every engine integrates the same joint-space inertia",
     "joint damping": "URDF <dynamics damping> -> PyBullet jointDamping (viscous, applied explicitly by the engine)",
     "joint friction loss": "URDF friction is not simulated by PyBullet; the default velocity motor is kept with "
                            "target velocity 0 and max force = frictionloss (constraint-based Coulomb friction, "
