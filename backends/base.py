@@ -14,7 +14,7 @@ import numpy as np
 
 from ..core import turf
 from ..core.robot import N_JOINTS, Scene
-from ..core.servo import ServoParams, servo_torque
+from ..core.servo import ServoParams, joint_torque
 
 
 @dataclass(frozen=True)
@@ -112,13 +112,15 @@ class Backend(ABC):
                                               self.scene.turf.rolling_deceleration)
         return np.array(f), np.array(m)
 
-    def run_servo(self, q_ref: np.ndarray, servo: ServoParams, n_steps: int) -> None:
+    def run_servo(self, q_ref: np.ndarray, servo: ServoParams, n_steps: int,
+                  qd_ref: np.ndarray | None = None, tau_ff: np.ndarray | None = None) -> None:
         """Hold joint targets `q_ref` for `n_steps` physics steps, computing the
-        servo torques (core.servo) and the turf wrench at every step."""
-        kp, kd, stall, no_load = servo.as_tuple()
+        servo torques (core.servo.joint_torque: in actuator space where the robot has an
+        actuator map) and the turf wrench at every step. `qd_ref` / `tau_ff`: optional
+        feed-forward (joint velocity reference, joint torques), off by default."""
         for _ in range(n_steps):
             q, qd = self.joint_state()
-            tau = servo_torque(np, q_ref, q, qd, kp, kd, stall, no_load)
+            tau = joint_torque(np, q_ref, q, qd, servo, qd_ref, tau_ff)
             f, m = self.turf_wrench()
             self.step(tau, f, m)
 

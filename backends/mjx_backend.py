@@ -47,7 +47,7 @@ from ..core.gait import Plan
 from ..core.kinematics import quat_to_mat
 from ..core.mjcf import BALL_CONTACT_GEOMS, compile_scene
 from ..core.robot import JOINT_NAMES, LEG_JOINTS, Scene
-from ..core.servo import ServoParams, servo_params, servo_torque
+from ..core.servo import ServoParams, actuator_torque, servo_params, servo_torque
 from .. import kick_metrics as km
 from .base import Backend, Observation, ResetState
 
@@ -339,12 +339,20 @@ class MjxBackend(Backend):
         ball_geom, touch_geoms = self._ball_geom, self._touch_geoms
         b, t = self.scene.ball, self.scene.turf
         kp, kd, stall, no_load = (np.asarray(v, self.float_dtype) for v in servo.as_tuple())
+        # The actuator map (core.servo.joint_torque, the same servo model as the CPU
+        # backends); None for a serial robot: servo_torque on the joints, as before.
+        amap = None if servo.A is None else tuple(np.asarray(v, self.float_dtype) for v in servo.map_tuple())
         nv, nbody = self.model.nv, self.model.nbody
 
         def step(mx, d, q_ref):
             q = d.qpos[qadr]
             qd = d.qvel[dadr]
-            tau = servo_torque(jnp, q_ref, q, qd, kp, kd, stall, no_load)
+            if amap is None:
+                tau = servo_torque(jnp, q_ref, q, qd, kp, kd, stall, no_load)
+            else:
+                A, ref_map, ref_offset = amap
+                tau = jnp.matmul(A.T, actuator_torque(jnp, q_ref, q, qd, kp, kd, stall, no_load, A, ref_map,
+                                                      ref_offset))
             bpos = d.qpos[bq:bq + 3]
             bvel = d.qvel[bd:bd + 3]
             bw = quat_to_mat(jnp, d.qpos[bq + 3:bq + 7]) @ d.qvel[bd + 3:bd + 6]
@@ -813,7 +821,10 @@ class MjxBackend(Backend):
 
 
 def _servo_key(servo: ServoParams) -> tuple:
-    return tuple(tuple(np.asarray(v, float).round(12).tolist()) for v in servo.as_tuple())
+    key = tuple(tuple(np.asarray(v, float).round(12).tolist()) for v in servo.as_tuple())
+    if servo.A is None:
+        return key
+    return key + tuple(tuple(np.asarray(v, float).ravel().round(12).tolist()) for v in servo.map_tuple())
 
 
 def _kick_params() -> int:

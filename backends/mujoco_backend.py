@@ -6,7 +6,7 @@ import numpy as np
 from ..core.mjcf import compile_scene
 from ..core.kinematics import quat_to_mat
 from ..core.robot import JOINT_NAMES, STRIKER_PARK, Scene
-from ..core.servo import ServoParams, servo_torque
+from ..core.servo import ServoParams, joint_torque, servo_torque
 from ..core.turf import AT_REST, CONTACT_SLACK, rolling_resistance_floats
 from .base import Backend, Observation, ResetState
 
@@ -133,12 +133,15 @@ class MujocoBackend(Backend):
         d.xfrc_applied[self._ball_body, 3:] = ball_torque
         self._mj.mj_step(self.model, d)
 
-    def run_servo(self, q_ref: np.ndarray, servo: ServoParams, n_steps: int) -> None:
-        # Same computation as Backend.run_servo (core.servo.servo_torque), on views
-        # of MuJoCo's arrays; the turf wrench is skipped where core.turf gives exactly
-        # zero: the ball in the air, or at rest (horizontal velocity and spin below
+    def run_servo(self, q_ref: np.ndarray, servo: ServoParams, n_steps: int,
+                  qd_ref: np.ndarray | None = None, tau_ff: np.ndarray | None = None) -> None:
+        # Same computation as Backend.run_servo (core.servo.joint_torque; for a serial
+        # robot without feed-forward that is servo_torque on the joints, called directly),
+        # on views of MuJoCo's arrays; the turf wrench is skipped where core.turf gives
+        # exactly zero: the ball in the air, or at rest (horizontal velocity and spin below
         # AT_REST; this component-wise test is a superset of turf_wrench's own check).
         kp, kd, stall, no_load = servo.as_tuple()
+        serial = servo.A is None and qd_ref is None and tau_ff is None
         m, d, mj_step = self.model, self.data, self._mj.mj_step
         qs, ds = self._q, self._d
         bz = self._ball_q + 2
@@ -148,7 +151,10 @@ class MujocoBackend(Backend):
         xfrc = d.xfrc_applied[self._ball_body]
         b, decel = self.scene.ball, self.scene.turf.rolling_deceleration
         for _ in range(n_steps):
-            d.qfrc_applied[ds] = servo_torque(np, q_ref, d.qpos[qs], d.qvel[ds], kp, kd, stall, no_load)
+            if serial:
+                d.qfrc_applied[ds] = servo_torque(np, q_ref, d.qpos[qs], d.qvel[ds], kp, kd, stall, no_load)
+            else:
+                d.qfrc_applied[ds] = joint_torque(np, q_ref, d.qpos[qs], d.qvel[ds], servo, qd_ref, tau_ff)
             if d.qpos[bz] <= touch and np.abs(d.qvel[bv]).max() * rmax >= AT_REST:
                 pos, vel, angvel = self.ball_state()
                 f, t = rolling_resistance_floats(pos, vel, angvel, b.radius, b.mass, b.inertia, decel)

@@ -12,8 +12,11 @@ Where the numbers come from (see shared/REFERENCE.md):
   in the trunk.
 - Foot 0.30 x 0.17 m, centre 0.046 m ahead of the ankle: the xacro's collision hull.
 - Actuators: Dynamixel XM540-W270 at 14.8 V (12.9 N m stall, 3.87 rad/s no-load),
-  *unverified* for the OP2X. Leg pitch/roll joints are modelled as driven by two
-  servos (torque multiplier 2), *unverified*: the OP2X legs are parallel linkages.
+  *unverified* for the OP2X. Two actuations of the same links (`robot_by_name`):
+  `adult135`, serial legs with two servos on hip roll/pitch, knee and ankle pitch
+  (10 per leg, the first model); `adult135_pk`, the OP2X's parallel-kinematics legs as
+  NimbRo's software drives them (13 servos per leg, thigh = hip pitch, shank = hip pitch
+  + knee, the foot held parallel to the hip by a linkage), see `build_adult135_pk`.
 
 Modelling choices (ours, documented in docs/model.md):
 - The parallel-linkage legs become the usual serial leg with the same lengths.
@@ -85,23 +88,30 @@ class Geom:
 
 @dataclass(frozen=True)
 class Joint:
+    """A revolute joint. `servos`: on a serial robot (no `Robot.actuators`), the servos
+    driving this joint (torque and gain multiplier); on every robot, the servo rotors
+    whose armature, friction loss and damping the engines put on this joint (its child
+    link, see docs/model.md, "Leg actuation"). `gear`: the reduction between those rotors
+    and the joint (armature and damping scale with gear^2, friction loss with gear)."""
+
     name: str
     axis: tuple[float, float, float]
     lower: float
     upper: float
-    servos: int = 1  # servos driving this joint (torque multiplier)
+    servos: int = 1
+    gear: float = 1.0
 
     @property
     def armature(self) -> float:
-        return ARMATURE_PER_SERVO * self.servos
+        return ARMATURE_PER_SERVO * self.servos * self.gear ** 2
 
     @property
     def frictionloss(self) -> float:
-        return FRICTIONLOSS_PER_SERVO * self.servos
+        return FRICTIONLOSS_PER_SERVO * self.servos * self.gear
 
     @property
     def damping(self) -> float:
-        return DAMPING_PER_SERVO * self.servos
+        return DAMPING_PER_SERVO * self.servos * self.gear ** 2
 
 
 @dataclass(frozen=True)
@@ -121,9 +131,35 @@ class Link:
 
 
 @dataclass(frozen=True)
+class Actuator:
+    """One actuator coordinate: theta = sum(coef * q[joint] for joint, coef in row).
+
+    A motor (`linkage` False) is `servos` servos behind a `gear` reduction, position
+    controlled inside the torque-speed envelope (core/servo.py). A linkage (`linkage`
+    True) has no motor: it is a rigid mechanism (the leg's parallelogram) held at `hold`
+    by a stiff spring-damper (`kp`, `kd`) with no torque limit; its reference is `hold`,
+    whatever the controller asks of the joints."""
+
+    name: str
+    row: tuple[tuple[str, float], ...]
+    servos: int = 1
+    gear: float = 1.0
+    linkage: bool = False
+    hold: float = 0.0  # rad, linkage reference
+    kp: float = 0.0  # N m/rad, linkage stiffness
+    kd: float = 0.0  # N m s/rad, linkage damping
+
+
+@dataclass(frozen=True)
 class Robot:
+    """The link tree, and how it is actuated. `actuators` empty: serial, one actuator
+    per joint (the identity map) with `Joint.servos` servos each. Otherwise the
+    actuators' rows make the map theta = A q (`actuator_map`), and the servo model
+    (core/servo.py) works in actuator space."""
+
     name: str
     links: tuple[Link, ...]
+    actuators: tuple[Actuator, ...] = ()
 
     @property
     def joints(self) -> tuple[Joint, ...]:
@@ -265,6 +301,122 @@ def leg_joint_indices(side: str) -> np.ndarray:
     return np.array([joint_index(f"{p}_{j}") for j in LEG_JOINTS])
 
 
+# --- Leg actuation as built: parallel-kinematics legs (docs/model.md, "Leg actuation") ---
+# NimbRo-OP2X legs (AIS-Bonn/humanoid_op_ros): robotPKinterface.cpp,
+# RobotPKInterface::addPKJointDependencies: commands thigh_pitch = hip_pitch,
+# shank_pitch = hip_pitch + knee_pitch, ankle_roll = ankle_roll; feedback
+# knee = shank - thigh, ankle_pitch = -shank (the parallelograms keep the foot parallel to
+# the hip-roll link). Servos per actuator: config_xs1.yaml's servo types per joint,
+# hip yaw MX-106G (1 servo, geared), hip roll and ankle roll MX-106DG (2, geared), thigh and
+# shank MX-106Q (4): 1 + 2 + 4 + 4 + 2 = 13 per leg, the bill of materials' count, with 6
+# pairs per leg = the BOM's 12 master-slave sync cables.
+PK_SERVOS = {"hip_yaw": 1, "hip_roll": 2, "thigh_pitch": 4, "shank_pitch": 4, "ankle_roll": 2}
+PK_GEARS = {"hip_yaw": 1.0, "hip_roll": 1.0, "thigh_pitch": 1.0, "shank_pitch": 1.0, "ankle_roll": 1.0}
+# config_xs1.yaml's G and DG types count 8192 ticks per revolution (2:1) where Q counts 4096:
+PK_GEARS_OP2 = {"hip_yaw": 2.0, "hip_roll": 2.0, "thigh_pitch": 1.0, "shank_pitch": 1.0, "ankle_roll": 2.0}
+# The foot-pitch parallelogram: rigid, modelled as a stiff spring-damper in actuator space.
+# 3000 N m/rad: 0.6 deg under the 30 N m of the robot's weight at the toe; the damping gives
+# a damping ratio ~0.7 on the free foot (0.0067 kg m^2 about the ankle) at a 1 ms step.
+LINKAGE_KP, LINKAGE_KD = 3000.0, 6.0
+PK_ACTUATORS = ("hip_yaw", "hip_roll", "thigh_pitch", "shank_pitch", "foot_pitch", "ankle_roll")  # per leg, in LEG_JOINTS order
+
+
+def _pk_leg_actuators(p: str, servos: dict, gears: dict, linkage_kp: float, linkage_kd: float) -> list[Actuator]:
+    j = {k: f"{p}_{k}" for k in LEG_JOINTS}
+    return [
+        Actuator(f"{p}_hip_yaw", ((j["hip_yaw"], 1.0),), servos["hip_yaw"], gears["hip_yaw"]),
+        Actuator(f"{p}_hip_roll", ((j["hip_roll"], 1.0),), servos["hip_roll"], gears["hip_roll"]),
+        Actuator(f"{p}_thigh_pitch", ((j["hip_pitch"], 1.0),), servos["thigh_pitch"], gears["thigh_pitch"]),
+        Actuator(f"{p}_shank_pitch", ((j["hip_pitch"], 1.0), (j["knee_pitch"], 1.0)),
+                 servos["shank_pitch"], gears["shank_pitch"]),
+        Actuator(f"{p}_foot_pitch", ((j["hip_pitch"], 1.0), (j["knee_pitch"], 1.0), (j["ankle_pitch"], 1.0)),
+                 servos=0, linkage=True, hold=0.0, kp=linkage_kp, kd=linkage_kd),
+        Actuator(f"{p}_ankle_roll", ((j["ankle_roll"], 1.0),), servos["ankle_roll"], gears["ankle_roll"]),
+    ]
+
+
+def build_adult135_pk(servos: dict | None = None, gears: dict | None = None, name: str = "adult135_pk",
+                      linkage_kp: float = LINKAGE_KP, linkage_kd: float = LINKAGE_KD) -> Robot:
+    """adult135's links with the NimbRo-OP2X leg actuation: per leg hip yaw, hip roll,
+    thigh (= hip pitch), shank (= hip pitch + knee) and ankle roll motors, and the
+    foot-pitch parallelogram (hip pitch + knee + ankle pitch = 0) as a stiff linkage.
+    `servos` / `gears`: per-actuator servo counts and reductions, keys of PK_SERVOS
+    (missing keys take PK_SERVOS / PK_GEARS), for a sensitivity.
+
+    The engines' models get each motor's rotors (armature, friction loss, damping) on
+    the joint whose child link turns with it: thigh rotors on hip pitch (the thigh), shank
+    rotors on the knee (the shank's pitch rate relative to the hip-roll link is
+    hip pitch + knee rate: exactly the shank actuator's), none on ankle pitch."""
+    servos = {**PK_SERVOS, **(servos or {})}
+    gears = {**PK_GEARS, **(gears or {})}
+    for d, what in ((servos, "servos"), (gears, "gears")):
+        unknown = set(d) - set(PK_SERVOS)
+        if unknown:
+            raise ValueError(f"{what}: unknown actuator(s) {sorted(unknown)}; known: {sorted(PK_SERVOS)}")
+    if any(int(n) != n or n < 0 for n in servos.values()) or any(g <= 0 for g in gears.values()):
+        raise ValueError(f"servo counts must be integers >= 0 and gears > 0: {servos}, {gears}")
+    rotor = {"hip_yaw": "hip_yaw", "hip_roll": "hip_roll", "hip_pitch": "thigh_pitch",
+             "knee_pitch": "shank_pitch", "ankle_roll": "ankle_roll"}  # joint -> actuator whose rotors it carries
+    links = []
+    for link in ADULT135.links:
+        jt = link.joint
+        if jt is not None and jt.name[:2] in ("l_", "r_") and jt.name[2:] in LEG_JOINTS:
+            a = rotor.get(jt.name[2:])
+            jt = replace(jt, servos=servos[a] if a else 0, gear=gears[a] if a else 1.0)
+            link = replace(link, joint=jt)
+        links.append(link)
+    acts = []
+    for p in "lr":
+        acts += _pk_leg_actuators(p, servos, gears, linkage_kp, linkage_kd)
+    acts += [Actuator(j.name, ((j.name, 1.0),), j.servos) for j in ADULT135.joints if j.name[:2] not in ("l_", "r_")
+             or j.name[2:] not in LEG_JOINTS]
+    by_joint = {a.row[-1][0]: a for a in acts}  # order the actuators like JOINT_NAMES (A lower triangular)
+    return Robot(name, tuple(links), tuple(by_joint[n] for n in JOINT_NAMES))
+
+
+ADULT135_PK = build_adult135_pk()
+ADULT135_PK_GEARED = build_adult135_pk(gears=PK_GEARS_OP2, name="adult135_pk_geared")
+ROBOTS: dict[str, Robot] = {r.name: r for r in (ADULT135, ADULT135_PK, ADULT135_PK_GEARED)}
+ROBOT_NAMES = tuple(ROBOTS)
+
+
+def robot_by_name(name: str) -> Robot:
+    """A registered robot variant (ROBOT_NAMES): adult135 (serial legs, 10 servos per
+    leg), adult135_pk (the NimbRo-OP2X parallel legs, 13 per leg), adult135_pk_geared
+    (the same with 2:1 on hip yaw, hip roll and ankle roll)."""
+    try:
+        return ROBOTS[name]
+    except KeyError:
+        raise KeyError(f"unknown robot {name!r}; known robots: {', '.join(ROBOT_NAMES)}") from None
+
+
+def actuator_names(robot: Robot) -> tuple[str, ...]:
+    return tuple(a.name for a in robot.actuators) if robot.actuators else robot.joint_names
+
+
+def actuator_map(robot: Robot) -> np.ndarray:
+    """A (n_actuators, N_JOINTS) over JOINT_NAMES: actuator angles theta = A q, actuator
+    velocities A qd, joint torques A^T tau by virtual work. The identity for a serial robot."""
+    if robot.joint_names != JOINT_NAMES:
+        raise ValueError(f"robot {robot.name!r}: joints differ from the canonical JOINT_NAMES")
+    if not robot.actuators:
+        return np.eye(N_JOINTS)
+    A = np.zeros((len(robot.actuators), N_JOINTS))
+    for i, a in enumerate(robot.actuators):
+        for jn, c in a.row:
+            A[i, JOINT_NAMES.index(jn)] += c
+    return A
+
+
+def leg_servo_count(robot: Robot, side: str = "left") -> int:
+    """Servos in one leg (motors only; a linkage has none)."""
+    p = side[0]
+    if not robot.actuators:
+        return sum(robot.joint(f"{p}_{j}").servos for j in LEG_JOINTS)
+    legs = {f"{p}_{j}" for j in LEG_JOINTS}
+    return sum(a.servos for a in robot.actuators if not a.linkage and any(jn in legs for jn, _ in a.row))
+
+
 def robot_height(robot: Robot = ADULT135) -> float:
     """Standing height, sole to top of head, straight legs."""
     head_top = NECK_Z + NECK_LENGTH + HEAD_SIZE[2]
@@ -332,6 +484,8 @@ class Scene:
 
 
 __all__ = [
-    "ADULT135", "Ball", "Geom", "Joint", "JOINT_NAMES", "LEG_JOINTS", "Link", "N_JOINTS",
-    "Robot", "Scene", "Striker", "STRIKER_PARK", "Turf", "joint_index", "leg_joint_indices",
+    "ADULT135", "ADULT135_PK", "ADULT135_PK_GEARED", "Actuator", "Ball", "Geom", "Joint", "JOINT_NAMES",
+    "LEG_JOINTS", "Link", "N_JOINTS", "ROBOT_NAMES", "Robot", "Scene", "Striker", "STRIKER_PARK", "Turf",
+    "actuator_map", "actuator_names", "build_adult135_pk", "joint_index", "leg_joint_indices", "leg_servo_count",
+    "robot_by_name",
 ]

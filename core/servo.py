@@ -4,7 +4,25 @@ torque = clip(kp (q_ref - q) - kd q_dot, lower(q_dot), upper(q_dot)), where the
 envelope is the standard linear DC-motor line: the full stall torque at zero
 speed, falling to zero at the no-load speed when driving, and the stall torque
 when braking. The reachable joint speed is therefore limited to the no-load
-speed. Every backend calls `servo_torque` at every physics step.
+speed. Every backend calls `joint_torque` (or, for a serial robot, `servo_torque`)
+at every physics step.
+
+Actuator space. A robot with `Robot.actuators` (core/robot.py, e.g. adult135_pk's
+parallel legs) has a linear map theta = A q from the joints to its actuators. The servo
+then works on the actuators: references A_ref q_ref + offset (a linkage holds its own
+reference), positions A q and velocities A q_dot, each actuator's envelope and gains
+(scaled by its servo count and gear), and the joint torques are A^T tau_actuator by
+virtual work. For a serial robot `ServoParams.A` is None and `joint_torque` is exactly
+`servo_torque` on the joints (no matrix product, the same bits as before).
+
+Feed-forward (optional, off unless a caller passes it): NimbRo's servo command
+(humanoid_op_ros, servomodel/servocommandgenerator.cpp,
+ServoCommandGenerator::servoCommandFor / commandPartsFor) is the goal position plus an
+offset for the outside torque (gravity, inertia: km * torque) and for the goal velocity
+(viscous friction and back-EMF: viscous * vel, plus Stribeck terms); its `acc` argument
+is not used in commandPartsFor. Here that is `qd_ref` (kd * A qd_ref added inside the
+clip: the velocity part) and `tau_ff` (joint torques, mapped to the actuators by the
+pseudo-inverse of A^T, added inside the clip). Accelerations are not fed forward.
 """
 from __future__ import annotations
 
@@ -12,36 +30,68 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .robot import ADULT135, NO_LOAD_SPEED, STALL_TORQUE, Robot
+from .robot import ADULT135, JOINT_NAMES, LEG_JOINTS, NO_LOAD_SPEED, STALL_TORQUE, Robot, actuator_map
 
 # Position gains in N m/rad and N m s/rad per servo; a joint driven by n servos
 # gets n times the gain, torque and armature.
 LEG_KP, LEG_KD = 300.0, 6.0
 ARM_KP, ARM_KD = 20.0, 0.5
 
+_LEG_JOINT_NAMES = frozenset(f"{p}_{j}" for p in "lr" for j in LEG_JOINTS)
+
 
 @dataclass(frozen=True)
 class ServoParams:
+    """Per-actuator gains and envelope (per joint for a serial robot, A None).
+
+    A: (n_act, N_JOINTS) actuator map, None for the identity; ref_map / ref_offset:
+    the actuator references ref_map q_ref + ref_offset (A with a linkage's rows zeroed,
+    and its held angle)."""
+
     kp: np.ndarray
     kd: np.ndarray
-    stall: np.ndarray  # N m, stall torque times servo count
-    no_load: np.ndarray  # rad/s
+    stall: np.ndarray  # N m, stall torque times servo count (times gear)
+    no_load: np.ndarray  # rad/s (over gear)
+    A: np.ndarray | None = None
+    ref_map: np.ndarray | None = None
+    ref_offset: np.ndarray | None = None
+    names: tuple[str, ...] = JOINT_NAMES  # actuator names
 
     def as_tuple(self):
         return (self.kp, self.kd, self.stall, self.no_load)
+
+    def map_tuple(self):
+        return (self.A, self.ref_map, self.ref_offset)
 
 
 def servo_params(robot: Robot = ADULT135, leg_kp: float = LEG_KP, leg_kd: float = LEG_KD,
                  arm_kp: float = ARM_KP, arm_kd: float = ARM_KD,
                  stall: float = STALL_TORQUE, no_load: float = NO_LOAD_SPEED) -> ServoParams:
-    kp, kd, st, nl = [], [], [], []
-    for j in robot.joints:
-        is_leg = j.name[:2] in ("l_", "r_") and any(k in j.name for k in ("hip", "knee", "ankle"))
-        kp.append((leg_kp if is_leg else arm_kp) * j.servos)
-        kd.append((leg_kd if is_leg else arm_kd) * j.servos)
-        st.append(stall * j.servos)
-        nl.append(no_load)
-    return ServoParams(*(np.asarray(v, float) for v in (kp, kd, st, nl)))
+    if not robot.actuators:  # serial: one actuator per joint, Joint.servos each
+        kp, kd, st, nl = [], [], [], []
+        for j in robot.joints:
+            is_leg = j.name[:2] in ("l_", "r_") and any(k in j.name for k in ("hip", "knee", "ankle"))
+            kp.append((leg_kp if is_leg else arm_kp) * j.servos)
+            kd.append((leg_kd if is_leg else arm_kd) * j.servos)
+            st.append(stall * j.servos)
+            nl.append(no_load)
+        return ServoParams(*(np.asarray(v, float) for v in (kp, kd, st, nl)))
+    A = actuator_map(robot)
+    kp, kd, st, nl = (np.zeros(len(robot.actuators)) for _ in range(4))
+    ref_map, ref_offset = A.copy(), np.zeros(len(robot.actuators))
+    for i, a in enumerate(robot.actuators):
+        if a.linkage:  # rigid: stiff, no torque limit, held at its own reference
+            kp[i], kd[i], st[i], nl[i] = a.kp, a.kd, np.inf, np.inf
+            ref_map[i] = 0.0
+            ref_offset[i] = a.hold
+            continue
+        is_leg = any(jn in _LEG_JOINT_NAMES for jn, _ in a.row)
+        g2 = a.gear * a.gear  # a position servo behind a gear: joint stiffness and damping scale with gear^2
+        kp[i] = (leg_kp if is_leg else arm_kp) * a.servos * g2
+        kd[i] = (leg_kd if is_leg else arm_kd) * a.servos * g2
+        st[i] = stall * a.servos * a.gear
+        nl[i] = no_load / a.gear
+    return ServoParams(kp, kd, st, nl, A, ref_map, ref_offset, tuple(a.name for a in robot.actuators))
 
 
 def torque_limits(xp, qd, stall, no_load):
@@ -55,3 +105,55 @@ def torque_limits(xp, qd, stall, no_load):
 def servo_torque(xp, q_ref, q, qd, kp, kd, stall, no_load):
     lower, upper = torque_limits(xp, qd, stall, no_load)
     return xp.minimum(xp.maximum(kp * (q_ref - q) - kd * qd, lower), upper)
+
+
+def actuator_torque(xp, q_ref, q, qd, kp, kd, stall, no_load, A, ref_map, ref_offset, qd_ref=None, tau_ff=None):
+    """Actuator torques (n_act,) for joint-space q_ref, q, qd (the servo in actuator space)."""
+    th_ref = xp.matmul(ref_map, q_ref) + ref_offset
+    th = xp.matmul(A, q)
+    thd = xp.matmul(A, qd)
+    lower, upper = torque_limits(xp, thd, stall, no_load)
+    u = kp * (th_ref - th) - kd * thd
+    if qd_ref is not None:
+        u = u + kd * xp.matmul(ref_map, qd_ref)
+    if tau_ff is not None:
+        u = u + xp.matmul(xp.asarray(np.linalg.pinv(np.asarray(A).T)), tau_ff)
+    return xp.minimum(xp.maximum(u, lower), upper)
+
+
+def joint_torque(xp, q_ref, q, qd, servo: ServoParams, qd_ref=None, tau_ff=None):
+    """Joint torques of the servo model, the one entry point every backend uses.
+
+    Serial robot (servo.A None) without feed-forward: `servo_torque` on the joints,
+    unchanged. Otherwise the servo works in actuator space and returns A^T tau_a."""
+    kp, kd, stall, no_load = servo.as_tuple()
+    if servo.A is None:
+        if qd_ref is None and tau_ff is None:
+            return servo_torque(xp, q_ref, q, qd, kp, kd, stall, no_load)
+        eye = np.eye(len(kp))
+        return actuator_torque(xp, q_ref, q, qd, kp, kd, stall, no_load, eye, eye, np.zeros(len(kp)), qd_ref, tau_ff)
+    A, ref_map, ref_offset = servo.map_tuple()
+    tau_a = actuator_torque(xp, q_ref, q, qd, kp, kd, stall, no_load, A, ref_map, ref_offset, qd_ref, tau_ff)
+    return xp.matmul(A.T, tau_a)
+
+
+def hip_swing_torque(robot: Robot, omega, side: str = "right", servo: ServoParams | None = None):
+    """Hip-pitch torque the motors give a pure hip-pitch swing at hip speed `omega`
+    (rad/s, either sign; magnitude returned), the knee held: the sum over motors a of
+    |A[a, hip]| x envelope_a(A[a, hip] x omega), i.e. A^T of the actuators' torque-speed
+    lines along the swing. A linkage is left out: the foot parallelogram turns at
+    zero speed during the swing (the ankle counter-rotates) and does no work; it only
+    carries the foot. Serial adult135: the hip's 2 servos, 2 x 12.9 (1 - omega/3.87);
+    adult135_pk: thigh + shank, (4 + 4) x 12.9 (1 - omega/3.87).
+
+    For Eq. 4's tau_h (docs/kicks.md). `servo` defaults to servo_params(robot)."""
+    servo = servo or servo_params(robot)
+    hip = JOINT_NAMES.index(f"{side[0]}_hip_pitch")
+    A = np.eye(len(JOINT_NAMES)) if servo.A is None else np.asarray(servo.A)
+    stall, no_load = np.asarray(servo.stall), np.asarray(servo.no_load)
+    w = np.abs(np.asarray(omega, float))[..., None]
+    c = np.abs(A[:, hip])
+    motor = np.isfinite(stall) & (c > 0)
+    env = stall[motor] * np.clip(1.0 - c[motor] * w / no_load[motor], 0.0, 1.0)
+    return np.sum(c[motor] * env, axis=-1)
+

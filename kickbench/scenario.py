@@ -56,6 +56,7 @@ class Scenario:
     trials: int = 1
     seed: int = 0
     timestep: float = 0.001  # s: core.robot.Scene().timestep
+    robot: str = "adult135"  # core.robot.robot_by_name: the links' actuation (serial or as built)
     gait: GaitSettings = GaitSettings()
     ball: BallSettings = BallSettings()
     turf: TurfSettings = TurfSettings()
@@ -177,6 +178,12 @@ def parse(data: dict, path: str = "<scenario>") -> Scenario:
                         allowed="a timestep from 0.0001 to 0.01 s")
     phys.done()
 
+    from .core.robot import ROBOT_NAMES  # the registry of robot variants (core/robot.py)
+    rb = root.sub("robot")
+    robot = rb.get("name", str, "adult135", check=lambda v: v in ROBOT_NAMES,
+                   allowed=f"a robot name, one of {list(ROBOT_NAMES)}")
+    rb.done()
+
     g = root.sub("gait")
     gait = GaitSettings(
         step_hz=g.get("step_hz", float, 2.4, check=in_range(0.3, 5.0), allowed="a step frequency from 0.3 to 5 Hz"),
@@ -232,6 +239,6 @@ def parse(data: dict, path: str = "<scenario>") -> Scenario:
     if dup:
         raise ScenarioError(f"{path}: duplicate case name {sorted(dup)[0]!r} in [[walk]]/[[kick]]: names must be unique")
     return Scenario(path=path, name=name, description=description, backends=tuple(backends), trials=trials,
-                    seed=seed, timestep=timestep, gait=gait, ball=ball, turf=turf, walks=tuple(walks),
+                    seed=seed, timestep=timestep, robot=robot, gait=gait, ball=ball, turf=turf, walks=tuple(walks),
                     kicks=tuple(kicks), placements=placements, kick_gait=kick_gait)
 

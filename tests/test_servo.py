@@ -53,3 +53,16 @@ def test_knee_step_response_in_mujoco():
     t_90 = np.argmax(qs >= 0.9 * 1.2) * m.opt.timestep
     assert 1.08 / NO_LOAD_SPEED < t_90 < 0.6  # speed-limited, yet fast
     assert qs[-1] == pytest.approx(1.2, abs=0.02)  # settles (gravity on the shank is small)
+
+
+def test_parallel_leg_actuators_get_their_servo_counts():
+    """adult135_pk (core/robot.py): thigh and shank 4 servos, hip roll and ankle roll 2,
+    hip yaw 1 (13 per leg); the foot parallelogram is a linkage with no torque limit."""
+    from kickbench.core.robot import ADULT135_PK, PK_SERVOS
+    sp = servo_params(ADULT135_PK)
+    for p in "lr":
+        for a in ("hip_yaw", "hip_roll", "thigh_pitch", "shank_pitch", "ankle_roll"):
+            assert sp.stall[sp.names.index(f"{p}_{a}")] == pytest.approx(PK_SERVOS[a] * STALL_TORQUE)
+        link = sp.names.index(f"{p}_foot_pitch")
+        assert np.isinf(sp.stall[link]) and sp.ref_map[link].sum() == 0.0
+    assert sum(PK_SERVOS.values()) == 13
