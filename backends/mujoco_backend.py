@@ -176,12 +176,9 @@ class MujocoBackend(Backend):
     def observe(self) -> Observation:
         d = self.data
         rq, rd = self._root_q, self._root_d
-        contact = np.zeros(2, bool)
-        for i in range(d.ncon):
-            c = d.contact[i]
-            for k, g in enumerate(self._feet):
-                if (c.geom1 == g and c.geom2 == self._floor) or (c.geom2 == g and c.geom1 == self._floor):
-                    contact[k] = True
+        floor = self._floor
+        pairs = set(zip(d.contact.geom1.tolist(), d.contact.geom2.tolist()))  # the active contacts
+        contact = np.array([(g, floor) in pairs or (floor, g) in pairs for g in self._feet])
         bp, bv, bw = self.ball_state()
         q, qd = self.joint_state()
         return Observation(

@@ -17,6 +17,8 @@ from typing import NamedTuple, Sequence
 
 import numpy as np
 
+from .xputil import clip
+
 GRAVITY = 9.81
 NO_SWING = -1
 LEFT, RIGHT = 0, 1
@@ -138,14 +140,14 @@ def plan_end_time(plan: Plan) -> float:
 
 # --- Per-tick evaluation (xp) ---------------------------------------------------
 def step_index(xp, plan: Plan, t):
-    return xp.clip(xp.searchsorted(plan.t0, t, side="right") - 1, 0, plan.t0.shape[0] - 1)
+    return clip(xp, xp.searchsorted(plan.t0, t, side="right") - 1, 0, plan.t0.shape[0] - 1)
 
 
 def zmp_reference(xp, plan: Plan, ts):
     """ZMP reference (len(ts), 2) at times ts: linear shift during double
     support, then the support foot's centre."""
     k = step_index(xp, plan, ts)
-    a = xp.clip((ts - plan.t0[k]) / xp.maximum(plan.ds[k], 1e-6), 0.0, 1.0)
+    a = clip(xp, (ts - plan.t0[k]) / xp.maximum(plan.ds[k], 1e-6), 0.0, 1.0)
     return plan.zmp_from[k] + (plan.zmp_to[k] - plan.zmp_from[k]) * a[:, None]
 
 
@@ -158,7 +160,7 @@ def swing_phase(xp, plan: Plan, t):
     k = step_index(xp, plan, t)
     tau = t - plan.t0[k]
     ss = xp.maximum(plan.dur[k] - plan.ds[k], 1e-6)
-    return k, tau, xp.clip((tau - plan.ds[k]) / ss, 0.0, 1.0)
+    return k, tau, clip(xp, (tau - plan.ds[k]) / ss, 0.0, 1.0)
 
 
 def foot_poses(xp, plan: Plan, t, phase=None):

@@ -63,6 +63,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .xputil import clip
+
 NONE, MAX_IMPULSE, WAVEFORM = 0, 1, 2
 N_PARAM = 16
 
@@ -193,7 +195,7 @@ def max_impulse_angle(xp, param, t):
     out_th, out_om = 0.0 * t, 0.0 * t
     for d, s in zip(durations, signs):
         acc = s * a
-        dt = xp.clip(t - start, 0.0, d)
+        dt = clip(xp, t - start, 0.0, d)
         inside = (t >= start) & (t < start + d)
         th_i = theta + omega * dt + 0.5 * acc * dt * dt
         om_i = omega + acc * dt
@@ -226,7 +228,7 @@ def _bump(xp, s, c, w):
 
 def waveform_offset(xp, param, tau):
     ds, ss, fwd, back, peak, width, lift = (param[i] for i in range(7))
-    s = xp.clip((tau - ds) / xp.maximum(ss, 1e-6), 0.0, 1.0)
+    s = clip(xp, (tau - ds) / xp.maximum(ss, 1e-6), 0.0, 1.0)
     fb = _bump(xp, s, peak, width)
     dx = fwd * fb - back * _bump(xp, s, peak - width, width)
     return dx, lift * fb

@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from .robot import ADULT135, ANKLE_TO_SOLE, HIP_DROP, HIP_Y, SHANK, THIGH, Robot
+from .xputil import clip
 
 
 def rot_x(xp, a):
@@ -66,8 +67,8 @@ def leg_ik(xp, ankle, r_foot, thigh: float = THIGH, shank: float = SHANK):
     c = xp.sqrt(xp.sum(r * r))
     reach = thigh + shank
     cos_knee = (c * c - thigh * thigh - shank * shank) / (2.0 * thigh * shank)
-    knee = xp.arccos(xp.clip(cos_knee, -1.0, 1.0))
-    alpha = xp.arcsin(xp.clip(thigh / c * xp.sin(np.pi - knee), -1.0, 1.0))
+    knee = xp.arccos(clip(xp, cos_knee, -1.0, 1.0))
+    alpha = xp.arcsin(clip(xp, thigh / c * xp.sin(np.pi - knee), -1.0, 1.0))
     ankle_roll = xp.arctan2(r[1], r[2])
     ankle_roll = xp.where(ankle_roll > np.pi / 2, ankle_roll - np.pi,
                           xp.where(ankle_roll < -np.pi / 2, ankle_roll + np.pi, ankle_roll))

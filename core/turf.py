@@ -12,6 +12,8 @@ import math
 
 import numpy as np
 
+from .xputil import clip
+
 CONTACT_SLACK = 0.005  # m above the radius that still counts as touching
 SPEED_EPS = 0.02  # m/s: below this the resistance fades linearly (no chatter at rest)
 AT_REST = 1e-3  # m/s (and rad/s x radius): slower than this the ball is at rest and gets no wrench
@@ -22,7 +24,7 @@ def rolling_resistance(xp, pos, vel, angvel, radius, mass, inertia, decel):
     touching = pos[2] <= radius + CONTACT_SLACK
     vh = xp.stack([vel[0], vel[1], 0.0 * vel[2]])
     speed = xp.sqrt(vh[0] ** 2 + vh[1] ** 2)
-    fade = xp.clip(speed / SPEED_EPS, 0.0, 1.0)
+    fade = clip(xp, speed / SPEED_EPS, 0.0, 1.0)
     direction = vh / xp.maximum(speed, 1e-9)
     spin_speed = xp.sqrt(angvel[0] ** 2 + angvel[1] ** 2) * radius
     moving = (speed >= AT_REST) | (spin_speed >= AT_REST)
@@ -31,7 +33,7 @@ def rolling_resistance(xp, pos, vel, angvel, radius, mass, inertia, decel):
     # Rolling axis for motion along d on the ground is z x d.
     roll_axis = xp.stack([-direction[1], direction[0], 0.0 * direction[0]])
     spin = angvel @ roll_axis
-    spin_fade = xp.clip(xp.abs(spin) * radius / SPEED_EPS, 0.0, 1.0)
+    spin_fade = clip(xp, xp.abs(spin) * radius / SPEED_EPS, 0.0, 1.0)
     torque = -inertia * decel / radius * xp.where(touching & moving, spin_fade, 0.0) * xp.sign(spin) * roll_axis
     return force, torque
 

@@ -27,6 +27,7 @@ from .core.gait import LEFT, RIGHT
 from .core.kinematics import hip_point, quat_to_mat, rot_x, rot_y, rot_z
 from .core.robot import ADULT135, ANKLE_TO_SOLE, FOOT_HEIGHT, FOOT_TIP_X, SHANK, THIGH
 from .core.turf import CONTACT_SLACK
+from .core.xputil import clip
 
 TOUCH_TOL = 0.002  # m beyond the ball radius that still counts as touching
 SEPARATION = 0.005  # s out of contact before a new touch counts as a separate contact
@@ -108,7 +109,7 @@ def foot_ball_gap(xp, base_pos, base_quat, leg_q, side, ball_pos):
     centre, r_foot, shank, tip = leg_geoms(xp, base_pos, base_quat, leg_q, side)
     out = xp.maximum(xp.abs((ball_pos - centre) @ r_foot) - FOOT_HALF, 0.0)
     a, ab = shank[0], shank[1] - shank[0]
-    s = xp.clip((ball_pos - a) @ ab / (ab @ ab), 0.0, 1.0)
+    s = clip(xp, (ball_pos - a) @ ab / (ab @ ab), 0.0, 1.0)
     d_shank = xp.maximum(_norm(xp, ball_pos - a - s * ab) - SHANK_RADIUS, 0.0)
     return xp.minimum(_norm(xp, out), d_shank), tip
 

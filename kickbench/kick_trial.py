@@ -15,6 +15,7 @@ from .core.gait import LEFT, RIGHT, Plan, plan_steps, smoothstep5
 from .core.kinematics import hip_point, leg_fk, quat_to_mat
 from .core.robot import ANKLE_TO_SOLE, FOOT_HEIGHT, FOOT_LENGTH, FOOT_TIP_X, JOINT_NAMES, LEG_JOINTS
 from .core.turf import CONTACT_SLACK
+from .core.xputil import clip
 from .kick_scenario import KickApproach, KickGait, Placements
 from .results import NAN, TrialRow
 from .scenario import Scenario
@@ -134,7 +135,7 @@ def planned_foot_path(su: KickSetup, ts: np.ndarray) -> np.ndarray:
     the controller builds it (vectorised over time)."""
     k, p = su.kick_step, su.plan
     tau = ts - p.t0[k]
-    s = np.clip((tau - p.ds[k]) / max(float(p.dur[k] - p.ds[k]), 1e-6), 0.0, 1.0)
+    s = clip(np, (tau - p.ds[k]) / max(float(p.dur[k] - p.ds[k]), 1e-6), 0.0, 1.0)
     f0, f1 = p.foot_from[k, su.side], p.foot_to[k, su.side]
     xy_yaw = f0 + (f1 - f0) * smoothstep5(s)[:, None]
     z = p.lift[k] * 0.5 * (1.0 - np.cos(2.0 * np.pi * s))

@@ -37,7 +37,7 @@ def engine_row(name: str, scene: Scene) -> dict:
                 inertia=inertia)
 
 
-def kick_cost(timestep: float, trials: int = 2) -> float:
+def kick_cost(timestep: float, trials: int = 4) -> float:
     """Simulated seconds per wall second of paper_table1 kick trials on MuJoCo, one core."""
     from kickbench.kick_trial import run_kick
     from kickbench.runner import trial_seed
@@ -80,7 +80,7 @@ def main():
     for k, v in ref.items():
         lines.append(f"| {k} | {v:.4f} | " + " | ".join(f"{r['inertia'][k]:.4f} ({100 * (r['inertia'][k] / v - 1):+.1f} %)"
                                                       for r in rows) + " |")
-    lines += ["", "MuJoCo kick trials (paper_table1, 2 trials per case, one core, same process):", ""]
+    lines += ["", "MuJoCo kick trials (paper_table1, 4 trials per case, one core, same process):", ""]
     lines += [f"- timestep {dt} s: {v:.1f} x real time" for dt, v in cost.items()]
     text = "\n".join(lines) + "\n"
     print(text)
