@@ -37,6 +37,19 @@ def engine_row(name: str, scene: Scene) -> dict:
                 inertia=inertia)
 
 
+def timestep_choice(scene: Scene) -> list[dict]:
+    """MuJoCo's rebound over 20 impact phases at candidate timesteps (the contact is
+    recalibrated for each): the cheapest step that keeps e within +-0.03 is shipped."""
+    out = []
+    for dt in (0.002, 0.001, 0.0005):
+        b = get_backend("mujoco")
+        b.build(replace(scene, timestep=dt))
+        e1 = [d.restitution for d in pc.drop_phases(b, 1.0, 20)]
+        e_slow = [d.restitution for d in pc.drop_phases(b, 0.15, 20, duration=1.0)]
+        out.append(dict(timestep=dt, e_1m=[min(e1), max(e1)], e_015m=[min(e_slow), max(e_slow)]))
+    return out
+
+
 def kick_cost(timestep: float, trials: int = 4) -> float:
     """Simulated seconds per wall second of paper_table1 kick trials on MuJoCo, one core."""
     from kickbench.kick_trial import run_kick
@@ -65,7 +78,8 @@ def main():
     ref = {f"{j}@{p}": pc.reference_inertia(scene, j, q) for j in ("r_hip_pitch", "r_knee_pitch")
            for p, q in pc.INERTIA_POSES.items()}
     rows = [engine_row(n, scene) for n in ("mujoco", "pybullet", "dart") if backend_info(n).available]
-    cost = {str(dt): kick_cost(dt) for dt in (scene.timestep, 2 * scene.timestep)}  # interleaving not needed: ratio
+    choice = timestep_choice(scene) if backend_info("mujoco").available else []
+    cost = {str(dt): kick_cost(dt) for dt in (scene.timestep, 2 * scene.timestep)}
     lines = [f"# Engine physics against the description (ball e = {scene.ball.restitution}, mu = {scene.turf.friction}, "
              f"timestep {scene.timestep} s)", "",
              "| engine | e, 1 m drop, 20 impact phases | e at 0.3 / 0.5 / 1.5 m | contact (ms) | sliding mu_eff | hop (mm) |",
@@ -80,6 +94,11 @@ def main():
     for k, v in ref.items():
         lines.append(f"| {k} | {v:.4f} | " + " | ".join(f"{r['inertia'][k]:.4f} ({100 * (r['inertia'][k] / v - 1):+.1f} %)"
                                                       for r in rows) + " |")
+    lines += ["", "MuJoCo's rebound at candidate timesteps (contact recalibrated for each; target: within "
+              f"{scene.ball.restitution} +- 0.03 at every impact phase):", "",
+              "| timestep (s) | e, 1 m drop (4.2 m/s) | e, 0.15 m drop (1.3 m/s) |", "|---|---|---|"]
+    lines += [f"| {c['timestep']} | {c['e_1m'][0]:.3f}-{c['e_1m'][1]:.3f} | {c['e_015m'][0]:.3f}-{c['e_015m'][1]:.3f} |"
+              for c in choice]
     lines += ["", "MuJoCo kick trials (paper_table1, 4 trials per case, one core, same process):", ""]
     lines += [f"- timestep {dt} s: {v:.1f} x real time" for dt, v in cost.items()]
     text = "\n".join(lines) + "\n"
@@ -87,7 +106,8 @@ def main():
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "physics.md").write_text(text)
-    (out / "physics.json").write_text(json.dumps(dict(engines=rows, reference_inertia=ref, kick_rtf=cost), indent=1))
+    (out / "physics.json").write_text(json.dumps(dict(engines=rows, reference_inertia=ref, timestep_choice=choice,
+                                                        kick_rtf=cost), indent=1))
 
 
 if __name__ == "__main__":
