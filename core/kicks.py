@@ -230,7 +230,12 @@ def waveform_offset(xp, param, tau):
     ds, ss, fwd, back, peak, width, lift = (param[i] for i in range(7))
     s = clip(xp, (tau - ds) / xp.maximum(ss, 1e-6), 0.0, 1.0)
     fb = _bump(xp, s, peak, width)
-    dx = fwd * fb - back * _bump(xp, s, peak - width, width)
+    # The backswing bump is centred at peak - width; where it would begin before the
+    # single support (peak < 2 width) it is narrowed to begin there, from zero with
+    # zero slope, so the foot reference does not jump back when the kick step starts.
+    back_width = xp.minimum(width, xp.maximum(peak - width, 0.0))
+    bb = xp.where(back_width > 0.0, _bump(xp, s, peak - width, back_width), 0.0 * s)
+    dx = fwd * fb - back * bb
     return dx, lift * fb
 
 

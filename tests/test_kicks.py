@@ -127,6 +127,23 @@ def test_waveform_backswing_then_forward_peak():
     assert (taus[i_max] - ds) / ss == pytest.approx(0.55, abs=0.01)
 
 
+@pytest.mark.parametrize("peak,width", [(0.6, 0.4), (0.5, 0.5), (0.7, 0.3)])
+def test_waveform_starts_smoothly(peak, width):
+    """No jump when the kick step begins: zero through double support, then a
+    reference that leaves zero with zero slope (the old backswing began at -5 cm
+    for peak 0.6, width 0.4)."""
+    wf = WaveformKick(forward=0.1, backswing=0.1, peak=peak, width=width, lift=0.03)
+    ds, ss = 0.08, 0.33
+    p = wf.param(ds, ss)
+    taus = np.linspace(0.0, ds + 0.02 * ss, 200)
+    dx = np.array([swing_offset(np, kicks.WAVEFORM, p, t)[0] for t in taus])
+    assert np.all(dx[taus <= ds] == 0.0)
+    # a raised cosine leaves zero quadratically: 2 % into the single support it is at
+    # most 0.5 (1 - cos(0.1 pi)) = 2.4 % of the backswing (the narrowest, 0.2-wide bump)
+    assert np.abs(dx).max() < 0.03 * wf.backswing
+    assert np.abs(np.diff(dx)).max() < 1e-3  # no jump (the old one was 50 mm)
+
+
 def test_swing_offset_jits_and_matches_numpy():
     jax = pytest.importorskip("jax")
     jnp = jax.numpy
