@@ -43,9 +43,11 @@ from .runner import Cell, run_cell, trial_seed
 from .scenario import Scenario, parse
 
 GRIDS = {
-    "waveform": dict(forward=[0.10, 0.15, 0.20, 0.25, 0.30], peak=[0.5, 0.6, 0.7], width=[0.3, 0.4, 0.5],
+    # Each axis brackets its optimum (peak 0.8 and theta_ext 0.0 added when the optimum sat
+    # on the old grid's edge); width stops at the scenario's largest allowed half-width, 0.5.
+    "waveform": dict(forward=[0.10, 0.15, 0.20, 0.25, 0.30], peak=[0.5, 0.6, 0.7, 0.8], width=[0.3, 0.4, 0.5],
                      backswing=[0.0, 0.05, 0.10], lift=[0.03]),
-    "max_impulse": dict(alpha_scale=[0.4, 0.7, 1.0], theta_ext=[0.05, 0.15], knee_gain=[-0.9, -0.6, -0.3, 0.0],
+    "max_impulse": dict(alpha_scale=[0.4, 0.7, 1.0], theta_ext=[0.0, 0.05, 0.15], knee_gain=[-0.9, -0.6, -0.3, 0.0],
                         omega_k=[3.0, 3.87]),
 }
 MIN_TRIALS = 5  # fewer trials per configuration overstate the winner (issue 10: 3.76 m on 2 trials, 2.69 m on 10)
