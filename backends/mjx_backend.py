@@ -66,6 +66,9 @@ FIDELITY: dict[str, str] = {
     "friction combination": "explicit ball <pair>s (turf friction); robot-floor uses the geoms' friction",
     "rolling friction": "off (condim 3); rolling resistance is the core turf model's force and torque",
     "contact model": "soft, elliptic cone, impratio 10, Newton (or CG) with a fixed small iteration budget, float32",
+    "contact duration": "as MuJoCo: soft, about 9 ms, so a driven foot keeps pushing the ball during it "
+                        "(PyBullet, DART: one impulse)",
+    "impact friction": "as MuJoCo: the soft friction removes about 2/3 of the slip of a grazing strike",
 }
 
 ROBOT_FLOOR_GEOMS_ALL = "all"
