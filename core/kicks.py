@@ -257,17 +257,19 @@ def swing_offset(xp, kind, param, tau):
 
 
 # --- planning helpers (numpy, once per trial) ---------------------------------------
-def leg_inertia(side: str, q_pose: np.ndarray) -> float:
+def leg_inertia(side: str, q_pose: np.ndarray, robot=None) -> float:
     """I_l: composite inertia of the kicking leg below the hip pitch joint about the
     hip pitch axis, in pose `q_pose` (canonical joint order), with the leg servos'
-    armature (reflected rotor inertia) held in the link inertias as every engine does."""
+    armature (reflected rotor inertia) held in the link inertias as every engine does.
+    `robot` defaults to adult135 (the parallel legs carry their rotors elsewhere)."""
     from .kinematics import composite_inertia, hip_point, link_frames
-    from .robot import JOINT_NAMES
+    from .robot import ADULT135, JOINT_NAMES
+    robot = robot or ADULT135
     p = side[0]
     names = [f"{p}_thigh", f"{p}_shank", f"{p}_ankle_link", f"{p}_foot"]
     q = dict(zip(JOINT_NAMES, q_pose))
-    axis = link_frames(q)[f"{p}_hip_roll_link"][1] @ np.array([0.0, 1.0, 0.0])  # turned by hip yaw and roll
-    return composite_inertia(names, q, hip_point(side), axis)
+    axis = link_frames(q, robot=robot)[f"{p}_hip_roll_link"][1] @ np.array([0.0, 1.0, 0.0])  # turned by hip yaw and roll
+    return composite_inertia(names, q, hip_point(side), axis, robot=robot)
 
 
 def hip_torque(side: str, omega_k: float) -> float:

@@ -61,7 +61,7 @@ def _row(sc, backend_name, kick, cell, seed, su, res, j, wall, stamp, controller
     disp = res.ball_final[j, :2] - res.ball_start[j, :2]
     dist = float(np.hypot(*disp))
     fwd = np.array([math.cos(su.heading), math.sin(su.heading)])
-    touched = bool(res.ball_touch[j])
+    touched = bool(res.ball_touch[j]) and int(res.kick["ball_contacts"][j]) > 0  # as kick_trial._row
     direction = math.degrees(math.atan2(fwd[0] * disp[1] - fwd[1] * disp[0], fwd @ disp)) if dist > 0.05 else NAN
     sim = float(res.sim_time[j])
     mi = su.mi
@@ -79,5 +79,6 @@ def _row(sc, backend_name, kick, cell, seed, su, res, j, wall, stamp, controller
         direction_error_deg=direction, kick_duration_s=su.t_k,
         kick_step_hz=1.0 / su.step_duration, omega_k=mi.omega_k if mi else NAN, alpha_k=mi.alpha_k if mi else NAN,
         theta_k=mi.theta_k if mi else NAN,
+        theta_ext=mi.theta_ext if mi else NAN, knee_gain=mi.knee_gain if mi else NAN,
         **metric_columns({k: v[j] for k, v in res.kick.items()}, planned_foot_speed(su)))
     return replace(row, engine_version=stamp.get("engines", {}).get(backend_name, ""), commit=stamp.get("commit", ""))

@@ -7,6 +7,8 @@ from dataclasses import dataclass
 from .core.robot import NO_LOAD_SPEED
 
 APPROACHES = ("max_impulse", "waveform")
+PLANS = ("explicit", "robot")
+DERIVED_KEYS = ("omega_k", "theta_ext", "knee_gain", "alpha_scale")
 PLACEMENT_KINDS = ("fixed", "grid", "random")
 HIP_PITCH_RANGE = (-2.0, 1.0)  # core/robot.py; swing angles must stay inside it
 
@@ -16,7 +18,10 @@ class KickApproach:
     name: str
     approach: str  # "max_impulse" | "waveform"
     leg: str = "right"
-    # maximum impulse
+    # maximum impulse: plan "robot" derives omega_k, alpha_k, theta_ext and knee_gain from
+    # the robot model within a kick step of kick_step_hz (core/kick_plan.py); "explicit" takes them
+    plan: str = "explicit"
+    kick_step_hz: float = 0.7
     omega_k: float = NO_LOAD_SPEED
     theta_ext: float = 0.15
     knee_gain: float = 0.0
@@ -88,6 +93,15 @@ def parse_kicks(root, data, path):
         leg = t.get("leg", str, "right", check=lambda v: v in ("left", "right"), allowed="'left' or 'right'")
         kw = dict(name=name, approach=approach, leg=leg)
         if approach == "max_impulse":
+            kw["plan"] = t.get("plan", str, "explicit", check=lambda v: v in PLANS, allowed=f"one of {list(PLANS)}")
+        if approach == "max_impulse" and kw["plan"] == "robot":
+            for key in DERIVED_KEYS:
+                if key in k:
+                    t.fail(t._key(key), k[key], f"no {key}: plan = 'robot' derives it from the robot model "
+                                                 "(use plan = 'explicit' to set it)")
+            kw["kick_step_hz"] = t.get("kick_step_hz", float, 0.7, check=in_range(0.1, 2.4),
+                                       allowed="a kick-step frequency from 0.1 to 2.4 Hz")
+        elif approach == "max_impulse":
             kw["omega_k"] = t.get("omega_k", float, NO_LOAD_SPEED, check=lambda v: 0.0 < v <= NO_LOAD_SPEED,
                                   allowed=f"a kick speed in (0, {NO_LOAD_SPEED}] rad/s (the hip servo's no-load speed)")
             kw["theta_ext"] = t.get("theta_ext", float, 0.15, check=in_range(0.0, 0.6),
@@ -137,7 +151,7 @@ def parse_kicks(root, data, path):
         kick_lift=g.get("kick_lift", float, 0.045, check=in_range(0.0, 0.1), allowed="a kick-step swing height from 0 to 0.1 m"))
     g.done()
     for i, k in enumerate(kicks):
-        if k.approach == "max_impulse" and placements is not None:
+        if k.approach == "max_impulse" and k.plan == "explicit" and placements is not None:
             _check_swing_within_limits(root, i, k, placements)
     return kicks, placements, kick_gait
 

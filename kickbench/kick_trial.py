@@ -11,6 +11,7 @@ import numpy as np
 from . import kick_metrics as km
 from .core import kicks
 from .core.controller import Controller
+from .core.kick_plan import derive_max_impulse
 from .core.gait import LEFT, RIGHT, Plan, plan_steps, smoothstep5
 from .core.kinematics import hip_point, leg_fk, quat_to_mat
 from .core.robot import ANKLE_TO_SOLE, FOOT_HEIGHT, FOOT_LENGTH, FOOT_TIP_X, JOINT_NAMES, LEG_JOINTS
@@ -40,6 +41,17 @@ def placement_values(sc: Scenario, index: int) -> tuple[float, float, float]:
     def draw(v):
         return float(v[0]) if len(v) == 1 else float(rng.uniform(v[0], v[1]))
     return draw(pl.x_b), draw(pl.lateral), draw(pl.angle)
+
+
+def plan_kick(sc: Scenario, kick: KickApproach, controller: Controller, x_b: float) -> kicks.MaxImpulseKick:
+    """The maximum-impulse kick for a ball x_b ahead of the foot tip: derived from the
+    controller's robot (plan = "robot", core/kick_plan.py) or from the kick's own keys."""
+    cfg = controller.config
+    if kick.plan == "robot":
+        return derive_max_impulse(controller.robot, kick.leg, controller.standing_pose(), sc.ball.radius, x_b,
+                                  cfg.hip_height, cfg.gait.foot_y, sc.placements.noise, kick.kick_step_hz)[0]
+    return kicks.plan_max_impulse(kick.leg, controller.standing_pose(), sc.ball.radius, x_b, cfg.hip_height,
+                                  kick.omega_k, kick.theta_ext, kick.knee_gain, kick.alpha_scale)
 
 
 @dataclass
@@ -73,9 +85,7 @@ def setup_kick(sc: Scenario, kick: KickApproach, controller: Controller, placeme
     ds = gait.double_support * gait.step_time
     mi = None
     if kick.approach == "max_impulse":
-        mi = kicks.plan_max_impulse(kick.leg, controller.standing_pose(), sc.ball.radius, x_b,
-                                    controller.config.hip_height, kick.omega_k, kick.theta_ext, kick.knee_gain,
-                                    kick.alpha_scale)
+        mi = plan_kick(sc, kick, controller, x_b)
         dur = ds + mi.t_k
         kind, param = kicks.MAX_IMPULSE, mi.param(ds)
         t_k = mi.t_k
@@ -252,7 +262,11 @@ def _row(sc, backend_name, kick, placement, trial, seed, su: KickSetup, res, tr:
     ball = np.asarray(tr.ball) if tr.ball else np.zeros((1, 3))
     disp = ball[-1, :2] - su.ball_pos[:2]
     dist = float(np.hypot(*disp))
-    touched = bool(state["touched"])
+    # contact: the kicking leg touched the ball (kick metrics' geometric contact) and the
+    # ball moved; ball speed alone also counts the ball settling where it was placed
+    m = state["metrics"]
+    leg_touch = m is not None and int(km.summary(np, m)["ball_contacts"]) > 0
+    touched = bool(state["touched"]) and leg_touch
     direction_err = math.degrees(math.atan2(fwd[0] * disp[1] - fwd[1] * disp[0], fwd[:2] @ disp)) if dist > 0.05 else NAN
     at_rest = res.sim_time >= walk_end and state["rest_since"] is not None
     start_base = res.start.base_pos if res.start is not None else np.zeros(3)
@@ -268,6 +282,7 @@ def _row(sc, backend_name, kick, placement, trial, seed, su: KickSetup, res, tr:
         ball_distance_m=dist if touched else 0.0, ball_at_rest=bool(at_rest), direction_error_deg=direction_err,
         kick_duration_s=su.t_k, kick_step_hz=1.0 / su.step_duration,
         omega_k=mi.omega_k if mi else NAN, alpha_k=mi.alpha_k if mi else NAN, theta_k=mi.theta_k if mi else NAN,
+        theta_ext=mi.theta_ext if mi else NAN, knee_gain=mi.knee_gain if mi else NAN,
         **metric_columns(km.summary(np, state["metrics"]) if state["metrics"] is not None else None,
                          planned_foot_speed(su)))
 

@@ -61,6 +61,8 @@ class TrialRow:
     omega_k: float = NAN
     alpha_k: float = NAN
     theta_k: float = NAN
+    theta_ext: float = NAN
+    knee_gain: float = NAN
     engine_version: str = ""
     commit: str = ""
 

@@ -47,7 +47,7 @@ _BACKENDS: dict = {}
 def _backend(name: str, sc: Scenario):
     from .backends.registry import get_backend
     from .trials import scene_for
-    key = (name, sc.timestep, sc.ball, sc.turf)
+    key = (name, sc.robot, sc.timestep, sc.ball, sc.turf)
     if key not in _BACKENDS:
         be = get_backend(name)
         be.build(scene_for(sc))

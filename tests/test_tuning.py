@@ -80,7 +80,7 @@ def test_tiny_tuning_run_on_mujoco(tmp_path):
     full = load(SCENARIO)
     kg = dataclasses.replace(full.kick_gait, steps_before=1, walk_after_s=0.5, timeout_s=4.0)
     sc = dataclasses.replace(full, kick_gait=kg)  # ~0.5 s of wall time per trial
-    grid = dict(forward=[0.10, 0.15], peak=[0.6], width=[0.4], backswing=[0.10], lift=[0.03])
+    grid = dict(forward=[0.15, 0.20], peak=[0.7], width=[0.5], backswing=[0.05], lift=[0.03])
     res = tuning.tune(sc, "waveform", grid, trials=5, holdout_trials=5, top_k=2, jobs=2, out=tmp_path)
 
     jp, mp = tmp_path / "tuning_waveform.json", tmp_path / "tuning_waveform.md"
@@ -107,7 +107,7 @@ def test_tiny_tuning_run_on_mujoco(tmp_path):
 
     w = d["winner"]
     assert w is not None and w["config"] in ("c000", "c001") and w["valid"]
-    assert w["params"]["forward"] in (0.10, 0.15) and math.isfinite(w["mean_m"]) and w["mean_m"] > 0.3
+    assert w["params"]["forward"] in (0.15, 0.20) and math.isfinite(w["mean_m"]) and w["mean_m"] > 0.3
     assert w["mean_m"] == max(s["mean_m"] for s in d["holdout"] if s["valid"])
     line = f"forward = {w['params']['forward']!r}"
     assert line in d["chosen_toml"] and line in md and res.winner["config"] == w["config"]
