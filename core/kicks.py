@@ -48,11 +48,12 @@ Pavlichenko et al. 2023 give "parametric in-walk kicks through waveforms" withou
 a public definition. Ours: over the kick step's single support (nominal gait
 frequency, phase s in [0, 1]), the swing foot gets
 
-    dx(s) = -backswing * bump(s; c_back, w) + forward * bump(s; peak, w)
-    dz(s) = lift * bump(s; peak, w)
+    dx(s) = -backswing * bump(s; c_back, w) + forward * bump(s; peak, w, w_fall)
+    dz(s) = lift * bump(s; peak, w, w_fall)
 
 with bump(s; c, w) = (1 + cos(pi (s - c) / w)) / 2 for |s - c| < w, else 0, and
-c_back = peak - w: a smooth backswing, then a forward swing that peaks at `peak`,
+c_back = peak - w; the forward bump falls over w_fall = min(w, 1 - peak) after its peak, so
+it is over at touch-down: a smooth backswing, then a forward swing that peaks at `peak`,
 added to the gait's normal swing trajectory. Amplitude and timing are parameters;
 tools/tune_waveform.py searches them for the strongest kick that does not fall.
 """
@@ -229,7 +230,11 @@ def _bump(xp, s, c, w):
 def waveform_offset(xp, param, tau):
     ds, ss, fwd, back, peak, width, lift = (param[i] for i in range(7))
     s = clip(xp, (tau - ds) / xp.maximum(ss, 1e-6), 0.0, 1.0)
-    fb = _bump(xp, s, peak, width)
+    # The forward bump rises over `width`; its fall is shortened where it would outlast the
+    # single support (peak + width > 1), so the offset is back to zero, with zero slope, at
+    # touch-down: otherwise the landed foot's reference jumps back when the next phase begins.
+    fall_width = xp.maximum(xp.minimum(width, 1.0 - peak), 1e-6)
+    fb = xp.where(s <= peak, _bump(xp, s, peak, width), _bump(xp, s, peak, fall_width))
     # The backswing bump is centred at peak - width; where it would begin before the
     # single support (peak < 2 width) it is narrowed to begin there, from zero with
     # zero slope, so the foot reference does not jump back when the kick step starts.

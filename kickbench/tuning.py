@@ -44,10 +44,12 @@ from .scenario import Scenario, parse
 
 GRIDS = {
     # Each axis brackets its optimum (peak 0.8 and theta_ext 0.0 added when the optimum sat
-    # on the old grid's edge); width stops at the scenario's largest allowed half-width, 0.5.
-    "waveform": dict(forward=[0.10, 0.15, 0.20, 0.25, 0.30], peak=[0.5, 0.6, 0.7, 0.8], width=[0.3, 0.4, 0.5],
+    # on the old grid's edge; peak 0.9, the scenario's largest, and alpha_scale 0.3 and 0.5 when
+    # adult135_pk's optima sat at 0.8 and 0.4);
+    # width stops at the scenario's largest allowed half-width, 0.5.
+    "waveform": dict(forward=[0.10, 0.15, 0.20, 0.25, 0.30], peak=[0.5, 0.6, 0.7, 0.8, 0.9], width=[0.3, 0.4, 0.5],
                      backswing=[0.0, 0.05, 0.10], lift=[0.03]),
-    "max_impulse": dict(alpha_scale=[0.4, 0.7, 1.0], theta_ext=[0.0, 0.05, 0.15], knee_gain=[-0.9, -0.6, -0.3, 0.0],
+    "max_impulse": dict(alpha_scale=[0.3, 0.4, 0.5, 0.7, 1.0], theta_ext=[0.0, 0.05, 0.15], knee_gain=[-0.9, -0.6, -0.3, 0.0],
                         omega_k=[3.0, 3.87]),
 }
 MIN_TRIALS = 5  # fewer trials per configuration overstate the winner (issue 10: 3.76 m on 2 trials, 2.69 m on 10)
@@ -160,17 +162,26 @@ def parse_grid_overrides(approach: str, items: Iterable[str]) -> dict[str, list[
 
 def configurations(sc: Scenario, approach: str, grid: dict[str, list[float]]):
     """The grid's configurations as KickApproach entries named c000, c001, ...,
-    validated by the scenario parser (ranges, the hip limit of the swing)."""
+    each validated by the scenario parser (ranges, the hip limit of the swing).
+    Returns (kicks, combos, excluded): excluded lists {params, reason} of the grid
+    points the parser refuses (e.g. a swing beyond the hip's joint range)."""
+    from .scenario import ScenarioError
     if approach not in GRIDS:
         raise TuningError(f"approach {approach!r}: expected one of {sorted(GRIDS)}")
-    combos = [dict(zip(grid, v)) for v in itertools.product(*grid.values())]
     pl = sc.placements
-    data = {"scenario": {"name": "tuning grid"},
-            "kick": [dict(name=f"c{i:03d}", approach=approach, **c) for i, c in enumerate(combos)]}
-    if pl is not None:
-        data["placement"] = dict(kind=pl.kind, x_b=list(pl.x_b), lateral=list(pl.lateral), angle=list(pl.angle),
-                                 count=pl.count, noise=pl.noise)
-    return list(parse(data, f"{sc.path} (tuning grid)").kicks), combos
+    kicks, combos, excluded = [], [], []
+    for v in itertools.product(*grid.values()):
+        c = dict(zip(grid, v))
+        data = {"scenario": {"name": "tuning grid"}, "kick": [dict(name=f"c{len(kicks):03d}", approach=approach, **c)]}
+        if pl is not None:
+            data["placement"] = dict(kind=pl.kind, x_b=list(pl.x_b), lateral=list(pl.lateral), angle=list(pl.angle),
+                                     count=pl.count, noise=pl.noise)
+        try:
+            kicks += parse(data, f"{sc.path} (tuning grid)").kicks
+            combos.append(c)
+        except ScenarioError as e:
+            excluded.append(dict(params=c, reason=str(e).split(": ", 1)[-1]))
+    return kicks, combos, excluded
 
 
 # --- running -----------------------------------------------------------------------
@@ -253,6 +264,7 @@ class TuningResult:
     engine_version: str
     command: str
     files: dict = field(default_factory=dict)
+    excluded: list = field(default_factory=list)  # grid points the scenario parser refuses, with the reason
 
 
 def tune(sc: Scenario, approach: str, grid: dict[str, list[float]] | None = None, trials: int = DEFAULT_TRIALS,
@@ -276,7 +288,7 @@ def tune(sc: Scenario, approach: str, grid: dict[str, list[float]] | None = None
     if unknown:
         raise TuningError(f"grid keys {sorted(unknown)}: expected keys of {sorted(GRIDS[approach])}")
     full_grid = {k: list((grid or {}).get(k, v)) for k, v in GRIDS[approach].items()}
-    kicks, combos = configurations(sc, approach, full_grid)
+    kicks, combos, excluded = configurations(sc, approach, full_grid)
     params = {k.name: c for k, c in zip(kicks, combos)}
     seeds = plan_seeds(sc, trials, holdout_trials, derive)
 
@@ -307,7 +319,7 @@ def tune(sc: Scenario, approach: str, grid: dict[str, list[float]] | None = None
     res = TuningResult(approach=approach, backend=backend, grid=full_grid, trials=trials,
                        holdout_trials=holdout_trials, top_k=top_k, seeds=seeds, search=search, holdout=holdout,
                        winner=winner, scenario_path=_repo_path(sc.path), scenario=asdict(sc), commit=commit,
-                       engine_version=engine,
+                       engine_version=engine, excluded=excluded,
                        command=command or f"kickbench.tuning.tune(approach={approach!r}, grid={grid!r}, "
                                           f"trials={trials}, holdout_trials={holdout_trials}, top_k={top_k})")
     if out is not None:
@@ -391,6 +403,9 @@ def markdown(res: TuningResult) -> str:
            f"{res.top_k} valid by search mean re-run on {res.holdout_trials} held-out trials; the winner is the best "
            f"held-out mean still valid.", "",
            "Grid: " + "; ".join(f"{k} = {v}" for k, v in res.grid.items()), "",
+           *([f"Excluded by the scenario's checks ({len(res.excluded)} grid points, not run): "
+              + "; ".join(", ".join(f"{k}={v:g}" for k, v in e["params"].items()) for e in res.excluded)
+              + f". First reason: {res.excluded[0]['reason']}", ""] if res.excluded else []),
            f"## Stage 1: search ({res.trials} trials per configuration)", "", table(res.search), "",
            f"## Stage 2: held-out ({res.holdout_trials} trials per configuration)", "",
            table(res.holdout, holdout=True) if res.holdout else "No valid configuration in the search.", "",

@@ -155,3 +155,26 @@ def test_swing_offset_jits_and_matches_numpy():
         got = np.asarray(f(kicks.MAX_IMPULSE, jnp.asarray(p), tau))
         assert np.abs(got - ref).max() < 1e-5
     assert np.all(np.asarray(f(kicks.NONE, jnp.asarray(p), 0.3)) == 0.0)
+
+
+@pytest.mark.parametrize("peak, width", [(0.7, 0.5), (0.8, 0.5), (0.9, 0.3), (0.5, 0.3)])
+def test_waveform_ends_at_touch_down(peak, width):
+    """The forward bump is over when the foot lands: zero offset (dx and dz) with zero
+    slope at the end of the single support, so the landed foot's reference does not jump
+    back (peak 0.8, width 0.5 used to land 13 cm forward of the planned step). Its rise
+    keeps the full width."""
+    wf = WaveformKick(forward=0.2, backswing=0.05, peak=peak, width=width, lift=0.03)
+    ds, ss = 0.08, 0.33
+    p = wf.param(ds, ss)
+    end = ds + ss
+    for t in (end, end + 0.01):
+        dx, dz, _ = swing_offset(np, kicks.WAVEFORM, p, t)
+        assert abs(dx) < 1e-12 and abs(dz) < 1e-12
+    h = 1e-4 * ss  # zero slope at touch-down: the offset leaves quadratically
+    assert swing_offset(np, kicks.WAVEFORM, p, end - h)[0] < 1e-5 * wf.forward
+    # the rise is unchanged: at s = peak - width / 2 the bump is at half height
+    s_half = peak - width / 2
+    dx_half = swing_offset(np, kicks.WAVEFORM, p, ds + s_half * ss)[0]
+    back = swing_offset(np, kicks.WAVEFORM, WaveformKick(0.0, 0.05, peak, width, 0.0).param(ds, ss), ds + s_half * ss)[0]
+    assert dx_half - back == pytest.approx(0.5 * wf.forward, rel=1e-9)
+    assert swing_offset(np, kicks.WAVEFORM, p, ds + peak * ss)[0] == pytest.approx(wf.forward)

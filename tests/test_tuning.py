@@ -111,3 +111,12 @@ def test_tiny_tuning_run_on_mujoco(tmp_path):
     assert w["mean_m"] == max(s["mean_m"] for s in d["holdout"] if s["valid"])
     line = f"forward = {w['params']['forward']!r}"
     assert line in d["chosen_toml"] and line in md and res.winner["config"] == w["config"]
+
+
+def test_grid_points_beyond_the_hip_range_are_excluded_with_the_reason():
+    sc = load(SCENARIO)
+    grid = dict(alpha_scale=[0.3, 1.0], theta_ext=[0.15], knee_gain=[-0.3], omega_k=[3.87])
+    kicks, combos, excluded = tuning.configurations(sc, "max_impulse", grid)
+    assert [c["alpha_scale"] for c in combos] == [1.0] and [k.name for k in kicks] == ["c000"]
+    assert len(excluded) == 1 and excluded[0]["params"]["alpha_scale"] == 0.3
+    assert "hip pitch" in excluded[0]["reason"] and "theta_post" in excluded[0]["reason"]
