@@ -2,13 +2,20 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from pathlib import Path
 
 from . import tables
 from .scenario import ScenarioError, load
 
-SCENARIO_DIR = Path(__file__).resolve().parents[1] / "scenarios"
+def _scenario_dir() -> Path:
+    """The shipped scenarios: package data of kickbench.scenarios, in a wheel or a checkout."""
+    from importlib.resources import files
+    return Path(str(files("kickbench.scenarios")))
+
+
+SCENARIO_DIR = _scenario_dir()
 
 
 def _resolve(path: str) -> Path:
@@ -37,6 +44,11 @@ def cmd_run(args) -> int:
         if not info.available:
             print(f"error: backend {b!r} is unavailable: {info.version}", file=sys.stderr)
             return 2
+    if args.timeout is not None:
+        if not sc.kicks or sc.kick_gait is None:
+            print(f"error: --timeout: {sc.path} has no kick trials ([kick_gait] timeout_s)", file=sys.stderr)
+            return 2
+        sc = dataclasses.replace(sc, kick_gait=dataclasses.replace(sc.kick_gait, timeout_s=args.timeout))
     trials = args.trials or sc.trials
     out = Path(args.out) if args.out else None
     rows = run(sc, backends, trials, args.jobs, out, progress=not args.quiet)
@@ -85,6 +97,8 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("scenario", help="scenario file, or the name of a shipped scenario")
     r.add_argument("--backend", action="append", help="backend name (repeatable); default: the scenario's")
     r.add_argument("--trials", type=int, help="trials per cell (overrides the scenario)")
+    r.add_argument("--timeout", type=float, help="kick trials end at this sim time, s (overrides [kick_gait] timeout_s; "
+                   "a batched backend such as MJX always simulates that long)")
     r.add_argument("--jobs", type=int, default=default_jobs(), help="parallel processes (default: all cores)")
     r.add_argument("--out", help="directory for trials.csv and run.json (resumable)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -97,6 +111,8 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if getattr(args, "trials", None) is not None and args.trials < 1:
         ap.error("--trials must be >= 1")
+    if getattr(args, "timeout", None) is not None and not 2.0 <= args.timeout <= 300.0:
+        ap.error("--timeout must be from 2 to 300 s")
     if getattr(args, "jobs", 1) < 1:
         ap.error("--jobs must be >= 1")
     return args.func(args)

@@ -251,6 +251,39 @@ def mjx_section(directory: Path, df) -> list[str]:
             "| setting | value |", "|---|---|", *rows, ""]
 
 
+def plan_table(df) -> list[str]:
+    """Each maximum-impulse case's plan (the same on every backend) beside its measured
+    kick step: the paper's f_g = 1 / t_k (Eq. 10) and the step with its double support."""
+    lines = ["| case | omega_k (rad/s) | alpha_k (rad/s^2) | theta_ext (rad) | knee_gain | t_k (s) | "
+             "f_g = 1 / t_k (Hz) | kick step incl. double support (Hz) | paper f_g |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    mi = df[df.approach == "max_impulse"]
+    for case, g in mi.groupby("case", sort=True):
+        m = g.mean(numeric_only=True)
+        lines.append(f"| {case} | {_f(m.omega_k, '.3f')} | {_f(m.alpha_k)} | {_f(m.theta_ext, '.3f')} | "
+                     f"{_f(m.knee_gain, '.3f')} | {_f(m.kick_duration_s, '.3f')} | {_f(1.0 / m.kick_duration_s)} | "
+                     f"{_f(m.kick_step_hz)} | 0.70 |")
+    return lines if len(mi) else []
+
+
+def run_robot(directory: Path) -> str:
+    """The robot variant the run used (run.json's scenario), or adult135 for older runs."""
+    import json
+    try:
+        return json.loads((directory / "run.json").read_text())["scenario"].get("robot", "adult135")
+    except (OSError, ValueError, KeyError, TypeError):
+        return "adult135"
+
+
+ROBOT_SENTENCE = {
+    "adult135": "ours is the adult135 serial model (2 servos per leg pitch joint)",
+    "adult135_pk": "ours is adult135_pk, the robot as built: parallel-kinematics legs with 13 servos per leg "
+                   "(thigh and shank actuators, docs/model.md)",
+    "adult135_pk_geared": "ours is adult135_pk_geared, the parallel legs with NimbRo's 2:1 geared hip and ankle "
+                          "roll servos (docs/model.md)",
+}
+
+
 # --- the report -----------------------------------------------------------------------
 def fidelity_section(directory: Path) -> list[str]:
     """Each engine's FIDELITY (what it cannot represent and what it does instead), as
@@ -279,6 +312,7 @@ def write_report(directory: Path, title: str | None = None) -> Path:
     df = _frame(rows)
     kicks = df[df.approach != "walk"]
     walks = df[df.approach == "walk"]
+    robot = run_robot(directory)
     scen = ", ".join(sorted(df.scenario.unique()))
     engines = sorted({f"{b} {v}" for b, v in zip(df.backend, df.engine_version) if v})
     commits = sorted({c for c in df.commit if c})
@@ -295,8 +329,13 @@ def write_report(directory: Path, title: str | None = None) -> Path:
                   "## Maximum impulse vs waveform", "", *ratio_table(kicks), "",
                   "## Beside the paper's Table I", "", *paper_comparison(kicks), "",
                   "The paper's robot is the real NimbRo-OP2X model with its parallel linkages and its own "
-                  "servo and turf parameters; ours is the adult135 serial model with the XM540-W270 "
-                  "torque-speed line (docs/model.md). Compare ratios, not metres.", ""]
+                  f"servo and turf parameters; {ROBOT_SENTENCE.get(robot, 'ours is ' + robot)}, with the "
+                  "XM540-W270 torque-speed line (docs/model.md). Compare ratios, not metres.", ""]
+        plans = plan_table(kicks)
+        if plans:
+            lines += ["## Kick plans", "", *plans, "",
+                      "Per case, means over trials (a plan depends on the trial's x_b only through theta_k). "
+                      "`plan = \"robot\"` cases are derived from the robot model (docs/kicks.md).", ""]
         plots = [plot_distances(kicks, directory / "distances.png"), plot_ball_paths(kicks, directory / "ball_paths.png")]
         heat = plot_placement_heatmaps(kicks, directory / "placement_distance.png")
         heat_fall = plot_placement_heatmaps(kicks.assign(fell=kicks.fell.astype(float)), directory / "placement_falls.png",
@@ -320,8 +359,10 @@ def write_report(directory: Path, title: str | None = None) -> Path:
     lines += ["## Engine cost", "", *cost_table(df), "",
               "## Engine fidelity", "", *fidelity_section(directory),
               "## Known limitations", "",
-              "- The robot is a serial-leg model of the NimbRo-OP2X (parallel linkages not modelled); servo counts, "
-              "armature, damping and friction loss are estimates (docs/model.md).",
+              (f"- The robot ({robot}) models the NimbRo-OP2X's parallel legs as an actuator map on serial joints "
+               "with a stiff foot linkage; " if robot != "adult135" else
+               "- The robot is a serial-leg model of the NimbRo-OP2X (parallel linkages not modelled); ")
+              + "servo counts, armature, damping and friction loss are estimates (docs/model.md).",
               "- The gait is open-loop in position (no footstep adaptation from the measured state); walking in "
               "place drifts by centimetres per step.",
               "- Ball restitution 0.6 (turf and foot), ball-turf friction 0.8 and rolling deceleration 0.30 m/s^2 "

@@ -39,3 +39,33 @@ def test_bad_scenario_is_a_clear_error(tmp_path, capsys):
     err = capsys.readouterr().err
     assert str(sc) in err and "walk[0].speed" in err
     assert not (tmp_path / "o").exists()
+
+
+def test_timeout_override_is_recorded_and_checked(tmp_path, capsys):
+    import json
+    out = tmp_path / "o"
+    # a kick scenario ended at 2 s: before the kick step, so every trial is a miss, ended at 2 s
+    rc = main(["run", "paper_table1", "--backend", "mujoco", "--trials", "1", "--timeout", "2", "--jobs", "1",
+               "--out", str(out), "--quiet"])
+    assert rc == 0
+    meta = json.loads((out / "run.json").read_text())
+    assert meta["scenario"]["kick_gait"]["timeout_s"] == 2.0
+    rows = list(csv.DictReader(open(out / "trials.csv")))
+    assert rows and all(float(r["sim_time_s"]) <= 2.0 + 1e-6 and r["contact"] == "false" for r in rows)
+    with pytest.raises(SystemExit):
+        main(["run", "paper_table1", "--timeout", "1"])
+    assert "--timeout must be from 2 to 300 s" in capsys.readouterr().err
+    walk = tmp_path / "walk.toml"
+    walk.write_text('[scenario]\nname = "w"\n[[walk]]\nname = "w"\nduration_s = 3.0\n')
+    assert main(["run", str(walk), "--timeout", "5"]) == 2
+    assert "has no kick trials" in capsys.readouterr().err
+
+
+def test_shipped_scenarios_come_from_the_package_data():
+    from importlib.resources import files
+
+    from kickbench.cli import SCENARIO_DIR, _resolve
+    names = {p.name for p in SCENARIO_DIR.glob("*.toml")}
+    assert {"paper_table1.toml", "walk.toml"} <= names
+    assert SCENARIO_DIR.samefile(str(files("kickbench.scenarios")))
+    assert _resolve("paper_table1") == SCENARIO_DIR / "paper_table1.toml"

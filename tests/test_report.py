@@ -93,3 +93,14 @@ def test_shipped_default_report_matches_its_rows():
     for case in {r.case for r in rows}:
         ds = np.array([r.ball_distance_m for r in rows if r.case == case])
         assert f"| {case} | " in text and f"{ds.mean():.2f} / {ds.std(ddof=1):.2f}" in text
+
+
+def test_report_lists_the_kick_plans_and_the_robot(fixture_dir):
+    (fixture_dir / "run.json").write_text(json.dumps({"scenario": {"robot": "adult135_pk"}}))
+    text = write_report(fixture_dir).read_text()
+    plans = text.split("## Kick plans", 1)[1].split("\n## ", 1)[0]
+    # the fixture's plan: omega_k 3.87, alpha_k 20, t_k 1.0 s (f_g 1.00 Hz), measured kick step 0.9 Hz
+    row = next(line for line in plans.splitlines() if line.startswith("| max_impulse |"))
+    assert "| 3.870 | 20.00 |" in row and "| 1.000 | 1.00 | 0.90 | 0.70 |" in row
+    assert "waveform" not in plans
+    assert "adult135_pk, the robot as built" in text

@@ -3,7 +3,11 @@
 # wheels and kickbench itself into /tmp, then the MJX benchmarks and the
 # 1024-placement study. Outputs go to $OUT.
 #
-#   tools/gpu_run.sh [all|kicks|walk|study|feet|study+walk] ...
+#   tools/gpu_run.sh [all|kicks|walk|study|feet|study+walk|table1] ...
+#
+# table1: Table I at scale, scenarios/paper_table1.toml with 1024 trials per case on MJX,
+# each trial simulated 16 s (the CPU engines' trials end at rest by 9-12 s; the rows'
+# ball_at_rest says whether each ball had stopped).
 #
 # Several stages may be named (run in that order). Each stage runs under its own
 # `timeout` (KB_T_<STAGE> seconds) so that a call to the device ends inside its
@@ -44,6 +48,10 @@ for what in "${@:-all}"; do
   if [[ $what == all || $what == walk || $what == study+walk ]]; then
     stage walk "${KB_T_WALK:-300}" bash -c "set -o pipefail; python3 tools/bench_mjx.py --batch 256 1024 4096 \
       --json '$OUT/bench_walk.json' 2>&1 | tee '$OUT/bench_walk.txt'"
+  fi
+  if [[ $what == table1 ]]; then
+    stage table1 "${KB_T_TABLE1:-540}" bash -c "set -o pipefail; cd /tmp && python3 -m kickbench.cli run '$repo/scenarios/paper_table1.toml' \
+      --backend mjx --trials 1024 --timeout 16 --out '$OUT/paper_table1_mjx' --quiet 2>&1 | tee '$OUT/paper_table1_mjx.txt'"
   fi
   if [[ $what == feet ]]; then
     stage feet "${KB_T_FEET:-300}" bash -c "set -o pipefail; python3 tools/bench_mjx.py --kicks scenarios/placement_mjx.toml \
