@@ -129,7 +129,12 @@ def read_rows(path: Path) -> list[TrialRow]:
 
 
 def git_commit(root: Path | None = None) -> str:
+    """HEAD of the checkout (with -dirty for uncommitted changes to tracked files). A copy
+    without .git (e.g. the tree sent to a GPU machine) takes KICKBENCH_COMMIT from the caller."""
+    import os
     root = root or Path(__file__).resolve().parents[1]
+    if not (root / ".git").exists() and os.environ.get("KICKBENCH_COMMIT"):
+        return os.environ["KICKBENCH_COMMIT"]
     try:
         out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=5)
         commit = out.stdout.strip() or "unknown"

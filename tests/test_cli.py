@@ -69,3 +69,10 @@ def test_shipped_scenarios_come_from_the_package_data():
     assert {"paper_table1.toml", "walk.toml"} <= names
     assert SCENARIO_DIR.samefile(str(files("kickbench.scenarios")))
     assert _resolve("paper_table1") == SCENARIO_DIR / "paper_table1.toml"
+
+
+def test_commit_stamp_of_a_copy_without_git(tmp_path, monkeypatch):
+    from kickbench.results import git_commit
+    monkeypatch.setenv("KICKBENCH_COMMIT", "abc123")
+    assert git_commit(tmp_path) == "abc123"  # a tree copied without .git (the GPU machine's)
+    assert git_commit() != "abc123"  # the checkout's own HEAD wins
