@@ -95,10 +95,17 @@ def servo_params(robot: Robot = ADULT135, leg_kp: float = LEG_KP, leg_kd: float 
 
 
 def torque_limits(xp, qd, stall, no_load):
-    """(lower, upper) torque available at joint speed qd."""
+    """(lower, upper) torque available at joint speed qd: the DC motor's line
+    tau = stall (u - qd / no_load) for a command u in [-1, 1], held within +-stall
+    (the current limit). Below the no-load speed that is the familiar envelope: full
+    stall against the motion, falling to zero along it at no-load. Beyond the no-load
+    speed (a joint driven faster by the rest of the body, e.g. a shank whipped by a
+    braking thigh) the back-EMF exceeds the supply and the motor can only brake: even
+    full forward command gives stall (1 - r) < 0. The envelope used to clip at zero
+    there, which let back-driven joints free-wheel at up to twice the no-load speed."""
     r = qd / no_load
-    upper = stall * xp.minimum(xp.maximum(1.0 - r, 0.0), 1.0)
-    lower = -stall * xp.minimum(xp.maximum(1.0 + r, 0.0), 1.0)
+    upper = stall * xp.minimum(xp.maximum(1.0 - r, -1.0), 1.0)
+    lower = -stall * xp.minimum(xp.maximum(1.0 + r, -1.0), 1.0)
     return lower, upper
 
 

@@ -48,7 +48,7 @@ GRIDS = {
     # adult135_pk's optima sat at 0.8 and 0.4);
     # width stops at the scenario's largest allowed half-width, 0.5.
     "waveform": dict(forward=[0.10, 0.15, 0.20, 0.25, 0.30], peak=[0.5, 0.6, 0.7, 0.8, 0.9], width=[0.3, 0.4, 0.5],
-                     backswing=[0.0, 0.05, 0.10], lift=[0.03]),
+                     backswing=[0.0, 0.05, 0.10, 0.15], lift=[0.03]),
     "max_impulse": dict(alpha_scale=[0.3, 0.4, 0.5, 0.7, 1.0], theta_ext=[0.0, 0.05, 0.15], knee_gain=[-0.9, -0.6, -0.3, 0.0],
                         omega_k=[3.0, 3.87]),
 }

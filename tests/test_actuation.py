@@ -134,7 +134,8 @@ def test_registry():
 # -- (b) the serial robot is unchanged ---------------------------------------------------
 def _old_servo(q_ref, q, qd):
     """The per-joint servo before actuator space (core/servo.py at the time): kp, kd and
-    stall times Joint.servos."""
+    stall times Joint.servos, written out by hand (with today's envelope, which brakes
+    beyond the no-load speed)."""
     kp, kd, st = [], [], []
     for j in ADULT135.joints:
         leg = j.name[:2] in ("l_", "r_") and any(k in j.name for k in ("hip", "knee", "ankle"))
@@ -144,8 +145,8 @@ def _old_servo(q_ref, q, qd):
     kp, kd, st = (np.asarray(v, float) for v in (kp, kd, st))
     nl = np.full(N_JOINTS, NO_LOAD_SPEED)
     r = qd / nl
-    upper = st * np.minimum(np.maximum(1.0 - r, 0.0), 1.0)
-    lower = -st * np.minimum(np.maximum(1.0 + r, 0.0), 1.0)
+    upper = st * np.minimum(np.maximum(1.0 - r, -1.0), 1.0)
+    lower = -st * np.minimum(np.maximum(1.0 + r, -1.0), 1.0)
     return np.minimum(np.maximum(kp * (q_ref - q) - kd * qd, lower), upper)
 
 
@@ -298,8 +299,10 @@ def test_controller_for_uses_the_scenario_robot():
 def test_scenario_robot_key(tmp_path):
     from kickbench.scenario import ScenarioError, load
     from kickbench.trials import scene_for
-    text = SCENARIO.read_text()
-    assert load(SCENARIO).robot == "adult135"
+    text = SCENARIO.read_text().replace('[robot]\nname = "adult135_pk"\n', "")
+    p0 = tmp_path / "serial.toml"
+    p0.write_text(text)
+    assert load(p0).robot == "adult135" and load(SCENARIO).robot == "adult135_pk"
     p = tmp_path / "pk.toml"
     p.write_text(text + '\n[robot]\nname = "adult135_pk"\n')
     assert scene_for(load(p)).robot is PK

@@ -13,8 +13,12 @@ def test_torque_saturates_at_stall_and_vanishes_at_no_load_speed():
     assert big_error[0] == pytest.approx(STALL_TORQUE)
     lo, hi = torque_limits(np, np.array([NO_LOAD_SPEED / 2, NO_LOAD_SPEED, 2 * NO_LOAD_SPEED, -NO_LOAD_SPEED / 2]),
                            STALL_TORQUE, NO_LOAD_SPEED)
-    assert hi == pytest.approx([STALL_TORQUE / 2, 0.0, 0.0, STALL_TORQUE])
+    # beyond no-load (2 x) the back-EMF brakes: even full forward command gives -stall
+    assert hi == pytest.approx([STALL_TORQUE / 2, 0.0, -STALL_TORQUE, STALL_TORQUE])
     assert lo == pytest.approx([-STALL_TORQUE, -STALL_TORQUE, -STALL_TORQUE, -STALL_TORQUE / 2])
+    lo, hi = torque_limits(np, np.array([1.5 * NO_LOAD_SPEED, -1.5 * NO_LOAD_SPEED]), STALL_TORQUE, NO_LOAD_SPEED)
+    assert hi == pytest.approx([-STALL_TORQUE / 2, STALL_TORQUE]) and lo == pytest.approx([-STALL_TORQUE, STALL_TORQUE / 2])
+    assert np.all(lo <= hi)
     # Braking (torque against the motion) keeps the full stall torque.
     brake = servo_torque(np, np.array([-10.0]), np.zeros(1), np.array([NO_LOAD_SPEED]), np.array([100.0]),
                          np.array([1.0]), np.array([STALL_TORQUE]), np.array([NO_LOAD_SPEED]))
@@ -66,3 +70,19 @@ def test_parallel_leg_actuators_get_their_servo_counts():
         link = sp.names.index(f"{p}_foot_pitch")
         assert np.isinf(sp.stall[link]) and sp.ref_map[link].sum() == 0.0
     assert sum(PK_SERVOS.values()) == 13
+
+
+def test_a_back_driven_joint_cannot_free_wheel_past_no_load():
+    """A joint pushed by an external torque (here gravity-free, a constant 5 N m along
+    the motion) with its servo commanding full speed the same way settles where the motor's
+    braking balances the push: below 1.4 x no-load, not free-wheeling (which the old
+    envelope, clipped at zero torque beyond no-load, allowed)."""
+    from kickbench.core.robot import ARMATURE_PER_SERVO
+    inertia, push, dt = 0.05 + ARMATURE_PER_SERVO, 5.0, 1e-4
+    qd = 0.0
+    for _ in range(int(2.0 / dt)):
+        lo, hi = torque_limits(np, np.array([qd]), STALL_TORQUE, NO_LOAD_SPEED)
+        tau = float(np.clip(1e6, lo[0], hi[0]))  # the servo asks for more speed than it can give
+        qd += (tau + push) / inertia * dt
+    # steady state: stall (1 - r) + push = 0  ->  r = 1 + push / stall
+    assert qd / NO_LOAD_SPEED == pytest.approx(1.0 + push / STALL_TORQUE, rel=1e-3)
