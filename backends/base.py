@@ -80,6 +80,15 @@ class Backend(ABC):
     def ball_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(position, linear velocity, angular velocity), world frame."""
 
+    @abstractmethod
+    def total_mass(self) -> float:
+        """The robot's mass as the engine integrates it, kg (the conformance suite checks it
+        against the description)."""
+
+    @abstractmethod
+    def ball_mass(self) -> float:
+        """The ball's mass as the engine integrates it, kg."""
+
     def striker_state(self) -> tuple[np.ndarray, np.ndarray]:
         """(position, linear velocity) of the striker's centre, world frame."""
         raise NotImplementedError(f"{self.name}: no striker support")
