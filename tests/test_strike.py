@@ -277,3 +277,27 @@ def test_driven_strike_contact_duration(name):
         pmsg = f"gain {soft} / {hard} = {ratio:.2f} (need >= {ENGINE_GAIN_RATIO}); {_fmt(soft, ds)}; {_fmt(hard, dh)}"
         print(pmsg)
         assert ratio >= ENGINE_GAIN_RATIO, pmsg
+
+
+# The engine difference that sets the cross-engine kick tables apart (docs/kicks.md, "Across
+# engines"): MuJoCo resolves the impact softly over the ball's physical ~9 ms and removes only
+# part of a grazing strike's slip, so a rising foot launches the ball with little spin; PyBullet
+# and DART resolve it as one stiff impulse that stops the slip. A change in either shows here.
+SOFT_IMPACT = {"mujoco": True, "pybullet": False, "dart": False}
+
+
+@pytest.mark.parametrize("name", _engines())
+def test_engines_resolve_a_grazing_impact_differently(name):
+    mass, v, u = 4.0, 2.0, 0.5
+    b = _backend(name, mass)
+    sc = b.scene
+    m, r, inertia = sc.ball.mass, sc.ball.radius, sc.ball.inertia
+    hx, hz = sc.striker.half_extents[0], sc.striker.half_extents[2]
+    i_s = mass * ((2 * hx) ** 2 + (2 * hz) ** 2) / 12.0
+    w_stick = u / (1.0 / m + r * r / inertia + 1.0 / mass + hx * hx / i_s) * r / inertia
+    vb, wb, vs, steps = _strike(b, v, u=u)
+    share = wb[1] / w_stick  # share of the slip the impact removed
+    if SOFT_IMPACT[name]:
+        assert steps >= 5 and 0.4 < share < 0.85, f"{name}: {steps} contact steps, slip removed {share:.3f}"
+    else:
+        assert steps <= 3 and share > 0.95, f"{name}: {steps} contact steps, slip removed {share:.3f}"
