@@ -14,8 +14,10 @@ def _plt():
     return plt
 
 
-def leg_angle_plot(trace, setup, out: Path, title: str = "") -> Path:
-    """Planned and measured (~) leg swing angle over the kick, phases marked (Fig. 3)."""
+def leg_angle_plot(trace, setup, out: Path, title: str = "", impact_time: float | None = None) -> Path:
+    """Planned and measured (~) leg swing angle over the kick, phases marked (Fig. 3).
+    `impact_time` (sim time, e.g. the row's first_contact_time_s) marks the first foot-ball
+    contact; without it the first tick the ball moves after its placement is marked."""
     plt = _plt()
     mi = setup.mi
     t = np.asarray(trace.t)
@@ -37,11 +39,16 @@ def leg_angle_plot(trace, setup, out: Path, title: str = "") -> Path:
             ax.text(0.5 * (b0 + b1), 0.97, name, transform=ax.get_xaxis_transform(), ha="center", va="top")
         ax.axhline(mi.theta_k, color="k", lw=0.6, ls=":")
         ax.text(tt[0], mi.theta_k, r" $\theta_k$", va="bottom", fontsize=8)
-    ball_speed = np.linalg.norm(np.asarray(trace.ball_vel)[sel], axis=1)
-    moving = np.nonzero(ball_speed > 0.05)[0]
-    if len(moving):
-        ax.axvline(tt[moving[0]], color="C3", lw=0.8)
-        ax.text(tt[moving[0]], 0.02, " impact", transform=ax.get_xaxis_transform(), color="C3", fontsize=8)
+    t_imp = None
+    if impact_time is not None and np.isfinite(impact_time):
+        t_imp = float(impact_time) - t_kick
+    else:  # the ball settles for a few ms where it is placed (before the kick step): skip that
+        ball_speed = np.linalg.norm(np.asarray(trace.ball_vel)[sel], axis=1)
+        moving = np.nonzero((ball_speed > 0.05) & (tt > 0.0))[0]
+        t_imp = float(tt[moving[0]]) if len(moving) else None
+    if t_imp is not None:
+        ax.axvline(t_imp, color="C3", lw=0.8)
+        ax.text(t_imp, 0.02, " impact", transform=ax.get_xaxis_transform(), color="C3", fontsize=8)
     ax.set_xlabel("time since the kick started (s)")
     ax.set_ylabel(r"swing angle $\theta_l$ (rad)")
     ax.set_title(title or "Maximum-impulse kick: leg swing angle", fontsize=9)

@@ -30,10 +30,11 @@ def main():
     row, trace, setup = run_kick(be, sc, kick, 0, 0, 0, controller=ctrl, trace=True)
     out = Path(args.out)
     mi = setup.mi
-    title = (f"Max-impulse kick on MuJoCo (Eqs. 1-9 as written), ball {row.ball_distance_m:.2f} m\n"
+    how = "planned from the robot model" if kick.plan == "robot" else "Eqs. 1-9 with the scenario's choices"
+    title = (f"{kick.name} on MuJoCo ({how}), ball {row.ball_distance_m:.2f} m\n"
              f"theta_k = {mi.theta_k:.2f} rad, omega_k = {mi.omega_k:.2f} rad/s, alpha_k = {mi.alpha_k:.1f} rad/s^2, "
              f"t_k = {mi.t_k:.2f} s")
-    print(leg_angle_plot(trace, setup, out / "leg_angle.png", title=title))
+    print(leg_angle_plot(trace, setup, out / "leg_angle.png", title=title, impact_time=row.first_contact_time_s))
     if not args.no_film:
         from kickbench.render import filmstrip
         t0 = setup.t_kick_start
