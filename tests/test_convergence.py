@@ -70,14 +70,14 @@ def _toml_value(v):
 
 
 def _small_scenario(tmp_path: Path) -> Path:
-    """The paper scenario's physics, ball, placement and waveform kick, with a short walk
+    """The paper scenario's physics, robot, ball, placement and waveform kick, with a short walk
     and a short timeout (the ball is still rolling at the end: that is fine here)."""
     data = tomllib.loads(PAPER.read_text())
     kick = next(k for k in data["kick"] if k["name"] == "waveform")
     data["scenario"].update(name="convergence_test", trials=1)
     data["kick_gait"].update(steps_before=3, walk_after_s=0.5, timeout_s=5.0)
     lines = []
-    for table in ("scenario", "physics", "ball", "turf", "gait", "kick_gait", "placement"):
+    for table in ("scenario", "physics", "robot", "ball", "turf", "gait", "kick_gait", "placement"):
         if table in data:
             lines.append(f"[{table}]")
             lines += [f"{k} = {_toml_value(v)}" for k, v in data[table].items()]

@@ -301,3 +301,61 @@ def test_engines_resolve_a_grazing_impact_differently(name):
         assert steps >= 5 and 0.4 < share < 0.85, f"{name}: {steps} contact steps, slip removed {share:.3f}"
     else:
         assert steps <= 3 and share > 0.95, f"{name}: {steps} contact steps, slip removed {share:.3f}"
+
+
+def _rigid_edge_impact(m, r, inertia, mass, i_s, hx, hz, e, mu, v, d):
+    """Ball velocity (x, z) and spin omega_y after the rigid striker's top front edge, moving
+    at v along +x, hits the resting ball d below its centre: one impulse with restitution e
+    on the normal and Coulomb friction mu (sticking if it can, else sliding), the ball
+    translating and spinning, the striker translating and turning about y."""
+    n = np.array([np.sqrt(r * r - d * d), d]) / r  # contact normal into the ball
+    t = np.array([n[1], -n[0]])
+    a, rho = -r * n, np.array([hx, hz])  # ball centre -> contact, striker centre -> edge
+    cb, cs = np.array([a[1], -a[0]]), np.array([rho[1], -rho[0]])
+    k = (1 / m + 1 / mass) * np.eye(2) + np.outer(cb, cb) / inertia + np.outer(cs, cs) / i_s
+    u0 = np.array([-v, 0.0])  # contact-point velocity of the ball relative to the edge
+    p = np.linalg.solve(k, -e * (u0 @ n) * n - u0)
+    if abs(p @ t) > mu * (p @ n):  # it slides: the impulse leans on the friction cone
+        direction = n - mu * np.sign(u0 @ t) * t
+        p = direction * (-(1 + e) * (u0 @ n)) / (n @ k @ direction)
+    return p / m, (a[1] * p[0] - a[0] * p[1]) / inertia
+
+
+@pytest.mark.parametrize("name", _engines())
+def test_edge_strike_below_centre_against_the_rigid_impulse(name):
+    """The kicking foot meets the ball with the top front edge of its box, below the ball's
+    centre (the box is 7 cm tall, the ball's centre 11 cm up). The striker's edge strikes
+    6 cm below the centre: rigid-body mechanics gives a 26 deg launch with backspin
+    (spin ratio -0.20). PyBullet and DART reproduce it; MuJoCo's soft tangential response
+    removes less slip in the ~9 ms contact, so its ball leaves with about 60 % of the spin
+    and 4-5 deg higher: the difference behind the cross-engine kick tables (docs/kicks.md,
+    "Across engines"). Pinned both ways, so a change to either shows."""
+    mass, v, d = 4.0, 2.0, 0.06
+    b = _backend(name, mass)
+    sc = b.scene
+    r, (hx, hy, hz) = sc.ball.radius, sc.striker.half_extents
+    i_s = mass * ((2 * hx) ** 2 + (2 * hz) ** 2) / 12.0
+    ball = BALL_POS.copy()
+    edge_start = ball + np.array([-(np.sqrt(r * r - d * d) + GAP), 0.0, -d])
+    b.reset(ResetState(base_pos=np.array([-5.0, 0.0, 0.8]), base_quat=np.array([1.0, 0.0, 0.0, 0.0]),
+                       joint_q=np.zeros(N_JOINTS), ball_pos=ball, striker_pos=edge_start - np.array([hx, 0.0, hz]),
+                       striker_vel=np.array([v, 0.0, 0.0])))
+    window = 0.06
+    zero, z3 = np.zeros(N_JOINTS), np.zeros(3)
+    for _ in range(round(window / sc.timestep)):
+        b.step(zero, z3, z3)
+    _, vb, wb = b.ball_state()
+    vz = vb[2] + 9.81 * window  # ball and striker fall alike: the launch without the fall
+    va, wa = _rigid_edge_impact(sc.ball.mass, r, sc.ball.inertia, mass, i_s, hx, hz, sc.ball.restitution,
+                                sc.turf.friction, v, d)
+    elevation, rigid_elevation = np.degrees(np.arctan2(vz, vb[0])), np.degrees(np.arctan2(va[1], va[0]))
+    spin, rigid_spin = r * wb[1] / vb[0], r * wa / va[0]
+    msg = (f"{name}: speed {np.hypot(vb[0], vz):.3f} (rigid {np.linalg.norm(va):.3f}) m/s, elevation "
+           f"{elevation:.1f} (rigid {rigid_elevation:.1f}) deg, spin ratio {spin:+.3f} (rigid {rigid_spin:+.3f})")
+    print(msg)
+    assert rigid_spin < -0.15 and 20.0 < rigid_elevation < 30.0  # the reference itself
+    assert abs(np.hypot(vb[0], vz) / np.linalg.norm(va) - 1.0) < 0.05, msg
+    if SOFT_IMPACT[name]:
+        assert 0.4 < spin / rigid_spin < 0.8 and 2.0 < elevation - rigid_elevation < 8.0, msg
+    else:
+        assert abs(spin / rigid_spin - 1.0) < 0.2 and abs(elevation - rigid_elevation) < 2.0, msg
