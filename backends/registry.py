@@ -49,6 +49,9 @@ def backend_info(name: str) -> BackendInfo:
     if name not in targets:
         raise BackendUnavailable(f"unknown backend {name!r}; known: {', '.join(sorted(targets))}")
     target, extra = targets[name]
+    # a built-in engine comes with kickbench's extra; a plug-in with the package that registered it
+    hint = (f"pip install 'kickbench[{extra}]'" if name in BUILTIN else
+            f"reinstall the package that registers the '{ENTRY_POINT_GROUP}' entry point {name!r} ({target})")
     try:
         cls = _load(target)
         version = cls.engine_version()
@@ -56,10 +59,9 @@ def backend_info(name: str) -> BackendInfo:
     except ModuleNotFoundError as e:
         if e.name and e.name.startswith("kickbench.backends.") and e.name.split(".")[-1] == target.split(":")[0].split(".")[-1]:
             return BackendInfo(name, target, extra, False, "not implemented in this version")
-        return BackendInfo(name, target, extra, False,
-                           f"not installed ({e.name}): pip install 'kickbench[{extra}]'")
+        return BackendInfo(name, target, extra, False, f"not installed ({e.name}): {hint}")
     except ImportError as e:
-        return BackendInfo(name, target, extra, False, f"import failed ({e}): pip install 'kickbench[{extra}]'")
+        return BackendInfo(name, target, extra, False, f"import failed ({e}): {hint}")
 
 
 def fidelity(name: str) -> dict[str, str]:

@@ -42,7 +42,10 @@ def test_missing_engine_is_unavailable_with_the_extra(monkeypatch):
 def test_entry_point_backend_is_found_and_runs(with_plugin):
     names = {i.name: i for i in list_backends()}
     assert names["example"].available and names["example"].version.startswith("example-0.1")
-    assert not names["broken"].available and "kickbench[broken]" in names["broken"].version
+    broken = names["broken"]
+    # a plug-in's hint names its entry point and module, not a kickbench extra it does not have
+    assert not broken.available and "kickbench[" not in broken.version
+    assert "entry point 'broken'" in broken.version and "kickbench_example_missing_engine:Backend" in broken.version
     from kickbench.core.controller import Controller
     from kickbench.core.gait import plan_steps
     from kickbench.core.robot import Scene
