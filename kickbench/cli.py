@@ -44,6 +44,12 @@ def cmd_run(args) -> int:
         if not info.available:
             print(f"error: backend {b!r} is unavailable: {info.version}", file=sys.stderr)
             return 2
+    from .runner import _is_batched
+    batched = [b for b in backends if _is_batched(b)]
+    if batched and sc.walks:
+        print(f"error: {sc.path}: backend {batched[0]!r} batches kick trials only, and the scenario has [[walk]] "
+              f"cases ({', '.join(w.name for w in sc.walks)}): run walks on a CPU backend", file=sys.stderr)
+        return 2
     if args.timeout is not None:
         if not sc.kicks or sc.kick_gait is None:
             print(f"error: --timeout: {sc.path} has no kick trials ([kick_gait] timeout_s)", file=sys.stderr)

@@ -76,3 +76,14 @@ def test_commit_stamp_of_a_copy_without_git(tmp_path, monkeypatch):
     monkeypatch.setenv("KICKBENCH_COMMIT", "abc123")
     assert git_commit(tmp_path) == "abc123"  # a tree copied without .git (the GPU machine's)
     assert git_commit() != "abc123"  # the checkout's own HEAD wins
+
+
+def test_walks_on_a_batched_backend_are_a_clear_error(tmp_path, capsys):
+    pytest.importorskip("mujoco.mjx")
+    walk = tmp_path / "walk.toml"
+    walk.write_text('[scenario]\nname = "w"\n[[walk]]\nname = "in_place"\nduration_s = 3.0\n')
+    out = tmp_path / "o"
+    assert main(["run", str(walk), "--backend", "mjx", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "batches kick trials only" in err and "in_place" in err and str(walk) in err
+    assert not out.exists()
