@@ -234,22 +234,23 @@ def plot_placement_heatmaps(df, out: Path, value: str = "ball_distance_m", label
     return out
 
 
-def mjx_section(directory: Path, df) -> list[str]:
-    """MJX's speed settings (they trade accuracy for speed, so every report shows them)."""
-    if "mjx" not in set(df.backend):
-        return []
+def settings_section(directory: Path, df) -> list[str]:
+    """Each backend's speed/accuracy settings as the run recorded them (run.json's
+    backend_settings, e.g. MJX's solver budget), so every report shows what they were."""
     import json
-    settings, source = None, "run.json"
-    run_json = directory / "run.json"
-    if run_json.exists():
-        settings = json.loads(run_json.read_text()).get("backend_settings", {}).get("mjx")
-    if settings is None:
-        from .backends.mjx_backend import MjxOptions
-        settings, source = MjxOptions().settings(), "MjxOptions defaults (this run's run.json predates recording them)"
-    rows = [f"| {k} | {v} |" for k, v in settings.items()]
-    return ["## MJX settings", "", f"From {source}. docs/mjx.md says what each one does.", "",
-            "| setting | value |", "|---|---|", *rows, ""]
-
+    try:
+        recorded = json.loads((directory / "run.json").read_text()).get("backend_settings") or {}
+    except (OSError, ValueError):
+        recorded = {}
+    lines = []
+    for backend in sorted(set(df.backend)):
+        settings = recorded.get(backend)
+        if not settings:
+            continue
+        lines += [f"## {backend} settings", "", "From run.json (docs/backends.md and the backend's docs say what "
+                  "each one does).", "", "| setting | value |", "|---|---|",
+                  *(f"| {k} | {v} |" for k, v in settings.items()), ""]
+    return lines
 
 def plan_table(df) -> list[str]:
     """Each maximum-impulse case's plan (the same on every backend) beside its measured
@@ -355,7 +356,7 @@ def write_report(directory: Path, title: str | None = None) -> Path:
         lines.append("")
     if len(walks):
         lines += ["## Walking", "", *walk_table(walks), ""]
-    lines += mjx_section(directory, df)
+    lines += settings_section(directory, df)
     lines += ["## Engine cost", "", *cost_table(df), "",
               "## Engine fidelity", "", *fidelity_section(directory),
               "## Known limitations", "",

@@ -104,3 +104,13 @@ def test_report_lists_the_kick_plans_and_the_robot(fixture_dir):
     assert "| 3.870 | 20.00 |" in row and "| 1.000 | 1.00 | 0.90 | 0.70 |" in row
     assert "waveform" not in plans
     assert "adult135_pk, the robot as built" in text
+
+
+def test_report_shows_each_backends_recorded_settings(fixture_dir):
+    (fixture_dir / "run.json").write_text(json.dumps({"backend_settings": {"mujoco": {"solver": "Newton",
+                                                                                      "iterations": 4}}}))
+    text = write_report(fixture_dir).read_text()
+    section = text.split("## mujoco settings", 1)[1].split("\n## ", 1)[0]
+    assert "| solver | Newton |" in section and "| iterations | 4 |" in section
+    (fixture_dir / "run.json").write_text(json.dumps({}))
+    assert "## mujoco settings" not in write_report(fixture_dir).read_text()  # nothing recorded, nothing shown
