@@ -68,7 +68,8 @@ FIDELITY: dict[str, str] = {
     "contact model": "soft, elliptic cone, impratio 10, Newton (or CG) with a fixed small iteration budget, float32",
     "contact duration": "as MuJoCo: soft, about 9 ms, so a driven foot keeps pushing the ball during it "
                         "(PyBullet, DART: one impulse)",
-    "impact friction": "as MuJoCo: the soft friction removes about 2/3 of the slip of a grazing strike",
+    "impact friction": "as MuJoCo (the same compiled pairs): the ball-robot tangential constraint settles in 2 ms, "
+                       "so an impact stops the slip like rigid-body friction",
 }
 
 ROBOT_FLOOR_GEOMS_ALL = "all"

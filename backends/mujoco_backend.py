@@ -28,9 +28,11 @@ FIDELITY: dict[str, str] = {
     "rolling friction": "off (condim 3); rolling resistance is the core turf model's force and torque",
     "contact model": "soft, elliptic cone with impratio 10 (sliding friction within a few % of Coulomb), "
                      "Newton solver, 50 iterations, 1 ms step",
-    "impact friction": "soft: in a grazing strike it removes about 2/3 of the contact-point slip within the "
-                       "~9 ms contact, where PyBullet and DART stop it; a stiffer solreffriction (2-8 ms) removed "
-                       "86-99 % but made a sliding ball hop 0.9-10 mm (tests/test_strike.py::test_grazing_strike)",
+    "impact friction": "the ball-robot pairs' tangential constraint settles in 2 ms (solreffriction), so an "
+                       "impact stops the slip like rigid-body friction: a grazing strike removes 0.99 of it, an edge "
+                       "strike 6 cm below the ball's centre launches at 26.6 deg with spin ratio -0.226 (rigid: 26.0, "
+                       "-0.204; tests/test_strike.py). With the ball's own solref it removed only 2/3; on the floor "
+                       "pair the stiffer setting made a sliding ball hop, so the floor keeps the ball's solref",
     "contact duration": "soft, ~8.7 ms like a real ball (8 steps of 1 ms for a 1.5 m/s strike), so a driven foot "
                         "keeps pushing the ball during it: a 200 N push on a 4 kg striker at 1.5 m/s adds 0.386 m/s "
                         "to the ball's exit speed (2.197 -> 2.583 m/s), 5.3 times PyBullet's and DART's 0.072 m/s "

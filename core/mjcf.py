@@ -68,6 +68,7 @@ def ball_contact(scene: Scene):
 # the pyramidal cone gave 0.5-0.8 mu g). MJX supports both.
 CONE = "elliptic"
 IMPRATIO = 10
+IMPACT_FRICTION_TIMECONST = 0.002  # s: two physics steps, the smallest time constant MuJoCo resolves
 
 
 def scene_mjcf(scene: Scene, solver: str = "Newton", iterations: int = 50, integrator: str = "implicitfast",
@@ -80,9 +81,17 @@ def scene_mjcf(scene: Scene, solver: str = "Newton", iterations: int = 50, integ
     root = robot.links[0]
     bc = ball_contact(scene)
     bi = ball.inertia
-    pairs = "\n".join(
-        f"    <pair {_attrs(geom1='ball', geom2=g, condim=3, friction=f'{scene.turf.friction} {scene.turf.friction} 0 0 0', solref=_f(bc.solref), solimp=_f(bc.solimp))}/>"
-        for g in ("floor", *BALL_CONTACT_GEOMS, *(("striker",) if scene.striker is not None else ())))
+    # Ball against the robot (and the striker): the tangential constraint settles in
+    # IMPACT_FRICTION_TIMECONST, well inside the ~9 ms contact, so an impact stops the slip
+    # the way rigid-body friction does (tests/test_strike.py, edge and grazing strikes); with
+    # the ball's own solref it removed only 60-66 %. The floor pair keeps the ball's solref:
+    # a stiffer one there makes a sliding ball hop.
+    def pair(g):
+        stiff = {} if g == "floor" else dict(solreffriction=_f((IMPACT_FRICTION_TIMECONST, 1.0)))
+        mu = f"{scene.turf.friction} {scene.turf.friction} 0 0 0"
+        attrs = _attrs(geom1="ball", geom2=g, condim=3, friction=mu, solref=_f(bc.solref), solimp=_f(bc.solimp), **stiff)
+        return f"    <pair {attrs}/>"
+    pairs = "\n".join(pair(g) for g in ("floor", *BALL_CONTACT_GEOMS, *(("striker",) if scene.striker is not None else ())))
     striker_body = ""
     if scene.striker is not None:  # strike test: a free box that touches the ball only, through its <pair>
         st = scene.striker

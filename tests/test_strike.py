@@ -279,10 +279,10 @@ def test_driven_strike_contact_duration(name):
         assert ratio >= ENGINE_GAIN_RATIO, pmsg
 
 
-# The engine difference that sets the cross-engine kick tables apart (docs/kicks.md, "Across
-# engines"): MuJoCo resolves the impact softly over the ball's physical ~9 ms and removes only
-# part of a grazing strike's slip, so a rising foot launches the ball with little spin; PyBullet
-# and DART resolve it as one stiff impulse that stops the slip. A change in either shows here.
+# How the engines resolve an impact (docs/kicks.md, "Across engines"): MuJoCo softly, over
+# the ball's physical ~9 ms, PyBullet and DART as one stiff impulse. Since MuJoCo's ball-robot
+# pairs got a 2 ms tangential time constant (core.mjcf.IMPACT_FRICTION_TIMECONST) every
+# engine stops a grazing strike's slip, as rigid-body friction does; only the duration differs.
 SOFT_IMPACT = {"mujoco": True, "pybullet": False, "dart": False}
 
 
@@ -297,10 +297,11 @@ def test_engines_resolve_a_grazing_impact_differently(name):
     w_stick = u / (1.0 / m + r * r / inertia + 1.0 / mass + hx * hx / i_s) * r / inertia
     vb, wb, vs, steps = _strike(b, v, u=u)
     share = wb[1] / w_stick  # share of the slip the impact removed
+    assert 0.95 < share < 1.02, f"{name}: slip removed {share:.3f}"
     if SOFT_IMPACT[name]:
-        assert steps >= 5 and 0.4 < share < 0.85, f"{name}: {steps} contact steps, slip removed {share:.3f}"
+        assert steps >= 5, f"{name}: {steps} contact steps"
     else:
-        assert steps <= 3 and share > 0.95, f"{name}: {steps} contact steps, slip removed {share:.3f}"
+        assert steps <= 3, f"{name}: {steps} contact steps"
 
 
 def _rigid_edge_impact(m, r, inertia, mass, i_s, hx, hz, e, mu, v, d):
@@ -325,11 +326,10 @@ def _rigid_edge_impact(m, r, inertia, mass, i_s, hx, hz, e, mu, v, d):
 def test_edge_strike_below_centre_against_the_rigid_impulse(name):
     """The kicking foot meets the ball with the top front edge of its box, below the ball's
     centre (the box is 7 cm tall, the ball's centre 11 cm up). The striker's edge strikes
-    6 cm below the centre: rigid-body mechanics gives a 26 deg launch with backspin
-    (spin ratio -0.20). PyBullet and DART reproduce it; MuJoCo's soft tangential response
-    removes less slip in the ~9 ms contact, so its ball leaves with about 60 % of the spin
-    and 4-5 deg higher: the difference behind the cross-engine kick tables (docs/kicks.md,
-    "Across engines"). Pinned both ways, so a change to either shows."""
+    6 cm below the centre: rigid-body mechanics gives a 26 deg launch with backspin (spin
+    ratio -0.20). PyBullet and DART reproduce it, and so does MuJoCo since its ball-robot pairs
+    got a 2 ms tangential time constant; with the ball's own solref its soft friction left 60 %
+    of the spin and launched 5 deg higher (docs/kicks.md, "Across engines")."""
     mass, v, d = 4.0, 2.0, 0.06
     b = _backend(name, mass)
     sc = b.scene
@@ -355,7 +355,4 @@ def test_edge_strike_below_centre_against_the_rigid_impulse(name):
     print(msg)
     assert rigid_spin < -0.15 and 20.0 < rigid_elevation < 30.0  # the reference itself
     assert abs(np.hypot(vb[0], vz) / np.linalg.norm(va) - 1.0) < 0.05, msg
-    if SOFT_IMPACT[name]:
-        assert 0.4 < spin / rigid_spin < 0.8 and 2.0 < elevation - rigid_elevation < 8.0, msg
-    else:
-        assert abs(spin / rigid_spin - 1.0) < 0.2 and abs(elevation - rigid_elevation) < 2.0, msg
+    assert abs(spin / rigid_spin - 1.0) < 0.2 and abs(elevation - rigid_elevation) < 2.0, msg
