@@ -370,9 +370,10 @@ def write_report(directory: Path, title: str | None = None) -> Path:
               "are stated defaults, not measured on a real pitch. MuJoCo and MJX resolve each ball impact over "
               "its physical duration (about 9 ms); PyBullet and DART as one impulse, so a servo-driven foot pushes "
               "the ball for longer on MuJoCo, and a foot that rises through the impact launches it higher and with "
-              "almost no spin there, with backspin on PyBullet and DART (the spin ratio in the distance-budget table; "
-              "tests/test_strike.py::test_engines_resolve_a_grazing_impact_differently; docs/kicks.md, \"Across "
-              "engines\"). The robot's foot speeds agree across engines; the ball's launch does not.",
+              "less backspin there than on PyBullet and DART (the spin ratio in the distance-budget table). A rigid "
+              "striker's impact is the same on all three (tests/test_strike.py: edge and grazing strikes against "
+              "rigid-body friction); the driven, rising foot's is not (docs/kicks.md, \"Across engines\"). The "
+              "robot's foot speeds agree across engines; the ball's launch does not.",
               "- The ball is placed x_b ahead of the kicking foot's measured tip when the kick step begins, as a "
               "robot that has approached the ball would see it; placement noise is added then.",
               "- After a fall, CPU backends keep simulating and measure the ball where it stops; MJX freezes the "
