@@ -14,7 +14,7 @@ import numpy as np
 
 from . import kicks
 from .gait import GaitConfig, Plan, foot_poses, preview_gains, preview_update, swing_phase, zmp_reference
-from .kinematics import center_of_mass, hip_point, leg_ik, rot_y, rot_z
+from .kinematics import center_of_mass, hip_point, leg_ik, rot_y, rot_z, standing_ankle
 from .robot import ADULT135, ANKLE_TO_SOLE, FOOT_X_OFFSET, HIP_DROP, JOINT_NAMES, LEG_JOINTS, Robot
 
 N_JOINTS = len(JOINT_NAMES)
@@ -107,10 +107,8 @@ class Controller:
         q = np.zeros(N_JOINTS)
         for name, v in cfg.arm_pose:
             q[JOINT_NAMES.index(name)] = v
-        for side, sgn in (("left", 1.0), ("right", -1.0)):
-            ankle = np.array([-FOOT_X_OFFSET, sgn * cfg.gait.foot_y, ANKLE_TO_SOLE]) - \
-                np.array([0.0, 0.0, cfg.hip_height]) - np.array([0.0, hip_point(side)[1], 0.0])
-            ql, ok = leg_ik(np, ankle, np.eye(3))
+        for side in ("left", "right"):
+            ql, ok = leg_ik(np, standing_ankle(side, cfg.hip_height, cfg.gait.foot_y), np.eye(3))
             if not ok:
                 raise ValueError(f"hip_height {cfg.hip_height} m is beyond the straight leg")
             q[_LEG[side]] = ql

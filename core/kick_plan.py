@@ -58,12 +58,9 @@ class PlanDerivation:
 def swing_pose(side: str, theta: float, z_h: float, r_b: float, foot_y: float) -> np.ndarray:
     """Leg joint angles (6,) with the swing foot on Eq. 9's circle at swing angle theta,
     the foot flat, the trunk upright over the stance: the controller's own IK."""
-    from .kinematics import hip_point, leg_ik
-    from .robot import ANKLE_TO_SOLE, FOOT_X_OFFSET
-    sgn = 1.0 if side == "left" else -1.0
+    from .kinematics import leg_ik, standing_ankle
     radius = z_h - r_b
-    ankle = np.array([-FOOT_X_OFFSET + radius * math.sin(theta), sgn * foot_y - hip_point(side)[1],
-                      ANKLE_TO_SOLE - z_h + radius * (1.0 - math.cos(theta))])
+    ankle = standing_ankle(side, z_h, foot_y) + np.array([radius * math.sin(theta), 0.0, radius * (1.0 - math.cos(theta))])
     q, ok = leg_ik(np, ankle, np.eye(3))
     if not ok:
         raise ValueError(f"swing angle {theta:.3f} rad puts the foot beyond the straight leg (hip height {z_h} m)")

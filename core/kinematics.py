@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .robot import ADULT135, ANKLE_TO_SOLE, HIP_DROP, HIP_Y, SHANK, THIGH, Robot
+from .robot import ADULT135, ANKLE_TO_SOLE, FOOT_X_OFFSET, HIP_DROP, HIP_Y, SHANK, THIGH, Robot
 from .xputil import clip
 
 
@@ -42,6 +42,15 @@ def quat_to_mat(xp, q):
 def hip_point(side: str) -> np.ndarray:
     """Hip point in the trunk frame."""
     return np.array([0.0, HIP_Y if side == "left" else -HIP_Y, -HIP_DROP])
+
+
+def standing_ankle(side: str, hip_height: float, foot_y: float) -> np.ndarray:
+    """The ankle point relative to the hip point (trunk-aligned axes) with the foot flat
+    at y = +-foot_y under a trunk whose hip point is hip_height above the ground: the
+    standing pose the controller and the kick plan start from."""
+    sgn = 1.0 if side == "left" else -1.0
+    return np.array([-FOOT_X_OFFSET, sgn * foot_y, ANKLE_TO_SOLE]) - np.array([0.0, 0.0, hip_height]) - \
+        np.array([0.0, hip_point(side)[1], 0.0])
 
 
 def leg_fk(xp, q, thigh: float = THIGH, shank: float = SHANK):
