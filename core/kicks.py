@@ -55,7 +55,7 @@ with bump(s; c, w) = (1 + cos(pi (s - c) / w)) / 2 for |s - c| < w, else 0, and
 c_back = peak - w; the forward bump falls over w_fall = min(w, 1 - peak) after its peak, so
 it is over at touch-down: a smooth backswing, then a forward swing that peaks at `peak`,
 added to the gait's normal swing trajectory. Amplitude and timing are parameters;
-tools/tune_waveform.py searches them for the strongest kick that does not fall.
+tools/tune_kick.py (kickbench/tuning.py) searches them for the strongest kick that does not fall.
 """
 from __future__ import annotations
 
