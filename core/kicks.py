@@ -278,8 +278,10 @@ def leg_inertia(side: str, q_pose: np.ndarray, robot=None) -> float:
 
 
 def hip_torque(side: str, omega_k: float) -> float:
-    """tau_h: the servo model's hip-pitch torque averaged over an acceleration from
-    rest to omega_k on the linear torque-speed line."""
+    """tau_h of the explicit plans (`max_impulse_as_written`, `max_impulse_tuned`): the
+    serial adult135's hip-pitch torque (2 servos) averaged over an acceleration from rest
+    to omega_k on the linear torque-speed line, whatever robot runs the plan. The plan
+    derived from the robot (core/kick_plan.py) uses the running robot's actuators."""
     from .robot import ADULT135, NO_LOAD_SPEED, STALL_TORQUE
     j = ADULT135.joint(f"{side[0]}_hip_pitch")
     return STALL_TORQUE * j.servos * (1.0 - omega_k / (2.0 * NO_LOAD_SPEED))

@@ -3,8 +3,8 @@
 torque = clip(kp (q_ref - q) - kd q_dot, lower(q_dot), upper(q_dot)), where the
 envelope is the standard linear DC-motor line: the full stall torque at zero
 speed, falling to zero at the no-load speed when driving, and the stall torque
-when braking. The reachable joint speed is therefore limited to the no-load
-speed. Every backend calls `joint_torque` (or, for a serial robot, `servo_torque`)
+when braking; beyond the no-load speed the motor can only brake (`torque_limits`).
+A motor alone therefore cannot drive its joint past the no-load speed. Every backend calls `joint_torque` (or, for a serial robot, `servo_torque`)
 at every physics step.
 
 Actuator space. A robot with `Robot.actuators` (core/robot.py, e.g. adult135_pk's
@@ -114,6 +114,18 @@ def servo_torque(xp, q_ref, q, qd, kp, kd, stall, no_load):
     return xp.minimum(xp.maximum(kp * (q_ref - q) - kd * qd, lower), upper)
 
 
+_FF_MAPS: dict = {}
+
+
+def _feedforward_map(A: np.ndarray) -> np.ndarray:
+    """pinv(A^T): joint torques to actuator torques, once per actuator map (a physics
+    step would otherwise pay an SVD)."""
+    key = (A.shape, A.tobytes())
+    if key not in _FF_MAPS:
+        _FF_MAPS[key] = np.linalg.pinv(A.T)
+    return _FF_MAPS[key]
+
+
 def actuator_torque(xp, q_ref, q, qd, kp, kd, stall, no_load, A, ref_map, ref_offset, qd_ref=None, tau_ff=None):
     """Actuator torques (n_act,) for joint-space q_ref, q, qd (the servo in actuator space)."""
     th_ref = xp.matmul(ref_map, q_ref) + ref_offset
@@ -124,7 +136,7 @@ def actuator_torque(xp, q_ref, q, qd, kp, kd, stall, no_load, A, ref_map, ref_of
     if qd_ref is not None:
         u = u + kd * xp.matmul(ref_map, qd_ref)
     if tau_ff is not None:
-        u = u + xp.matmul(xp.asarray(np.linalg.pinv(np.asarray(A).T)), tau_ff)
+        u = u + xp.matmul(xp.asarray(_feedforward_map(np.asarray(A))), tau_ff)
     return xp.minimum(xp.maximum(u, lower), upper)
 
 

@@ -264,9 +264,8 @@ def _row(sc, backend_name, kick, placement, trial, seed, su: KickSetup, res, tr:
     dist = float(np.hypot(*disp))
     # contact: the kicking leg touched the ball (kick metrics' geometric contact) and the
     # ball moved; ball speed alone also counts the ball settling where it was placed
-    m = state["metrics"]
-    leg_touch = m is not None and int(km.summary(np, m)["ball_contacts"]) > 0
-    touched = bool(state["touched"]) and leg_touch
+    summary = km.summary(np, state["metrics"]) if state["metrics"] is not None else None
+    touched = bool(state["touched"]) and summary is not None and int(summary["ball_contacts"]) > 0
     direction_err = math.degrees(math.atan2(fwd[0] * disp[1] - fwd[1] * disp[0], fwd[:2] @ disp)) if dist > 0.05 else NAN
     at_rest = res.sim_time >= walk_end and state["rest_since"] is not None
     start_base = res.start.base_pos if res.start is not None else np.zeros(3)
@@ -283,7 +282,7 @@ def _row(sc, backend_name, kick, placement, trial, seed, su: KickSetup, res, tr:
         kick_duration_s=su.t_k, kick_step_hz=1.0 / su.step_duration,
         omega_k=mi.omega_k if mi else NAN, alpha_k=mi.alpha_k if mi else NAN, theta_k=mi.theta_k if mi else NAN,
         theta_ext=mi.theta_ext if mi else NAN, knee_gain=mi.knee_gain if mi else NAN,
-        **metric_columns(km.summary(np, state["metrics"]) if state["metrics"] is not None else None,
+        **metric_columns(summary,
                          planned_foot_speed(su)))
 
 
