@@ -14,7 +14,7 @@ import numpy as np
 
 from ..core import turf
 from ..core.robot import N_JOINTS, Scene
-from ..core.servo import ServoParams, joint_torque
+from ..core.servo import ServoHold, ServoParams
 
 
 @dataclass(frozen=True)
@@ -127,9 +127,10 @@ class Backend(ABC):
         servo torques (core.servo.joint_torque: in actuator space where the robot has an
         actuator map) and the turf wrench at every step. `qd_ref` / `tau_ff`: optional
         feed-forward (joint velocity reference, joint torques), off by default."""
+        hold = ServoHold(servo, q_ref, qd_ref, tau_ff)  # joint_torque, its constant part once
         for _ in range(n_steps):
             q, qd = self.joint_state()
-            tau = joint_torque(np, q_ref, q, qd, servo, qd_ref, tau_ff)
+            tau = hold.torque(q, qd)
             f, m = self.turf_wrench()
             self.step(tau, f, m)
 

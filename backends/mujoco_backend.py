@@ -6,8 +6,8 @@ import numpy as np
 from ..core.mjcf import compile_scene
 from ..core.kinematics import quat_to_mat
 from ..core.robot import JOINT_NAMES, STRIKER_PARK, Scene
-from ..core.servo import ServoParams, joint_torque, servo_torque
-from ..core.turf import AT_REST, CONTACT_SLACK, rolling_resistance_floats
+from ..core.servo import ServoHold, ServoParams
+from ..core.turf import CONTACT_SLACK, rolling_resistance_floats
 from .base import Backend, Observation, ResetState
 
 
@@ -140,33 +140,35 @@ class MujocoBackend(Backend):
 
     def run_servo(self, q_ref: np.ndarray, servo: ServoParams, n_steps: int,
                   qd_ref: np.ndarray | None = None, tau_ff: np.ndarray | None = None) -> None:
-        # Same computation as Backend.run_servo (core.servo.joint_torque; for a serial
-        # robot without feed-forward that is servo_torque on the joints, called directly),
-        # on views of MuJoCo's arrays; the turf wrench is skipped where core.turf gives
-        # exactly zero: the ball in the air, or at rest (horizontal velocity and spin below
-        # AT_REST; this component-wise test is a superset of turf_wrench's own check).
-        kp, kd, stall, no_load = servo.as_tuple()
-        serial = servo.A is None and qd_ref is None and tau_ff is None
+        # Backend.run_servo's computation (core.servo.ServoHold, the servo model of
+        # joint_torque) on views of MuJoCo's arrays, with the turf wrench of
+        # core.turf.rolling_resistance_floats read from Python floats: the ball's world
+        # angular velocity is its local one turned by its quaternion, written out.
+        hold = ServoHold(servo, q_ref, qd_ref, tau_ff)
+        torque = hold.torque
         m, d, mj_step = self.model, self.data, self._mj.mj_step
+        qpos, qvel, qfrc = d.qpos, d.qvel, d.qfrc_applied
         qs, ds = self._q, self._d
-        bz = self._ball_q + 2
-        bv = np.array([self._ball_d, self._ball_d + 1, self._ball_d + 3, self._ball_d + 4, self._ball_d + 5])
-        touch = self.scene.ball.radius + CONTACT_SLACK
-        rmax = max(1.0, self.scene.ball.radius)  # spin x radius vs speed: bound both by one test
-        xfrc = d.xfrc_applied[self._ball_body]
+        bq, bd = self._ball_q, self._ball_d
         b, decel = self.scene.ball, self.scene.turf.rolling_deceleration
+        touch = b.radius + CONTACT_SLACK
+        xfrc = d.xfrc_applied[self._ball_body]
+        pushed = bool(xfrc.any())
         for _ in range(n_steps):
-            if serial:
-                d.qfrc_applied[ds] = servo_torque(np, q_ref, d.qpos[qs], d.qvel[ds], kp, kd, stall, no_load)
-            else:
-                d.qfrc_applied[ds] = joint_torque(np, q_ref, d.qpos[qs], d.qvel[ds], servo, qd_ref, tau_ff)
-            if d.qpos[bz] <= touch and np.abs(d.qvel[bv]).max() * rmax >= AT_REST:
-                pos, vel, angvel = self.ball_state()
-                f, t = rolling_resistance_floats(pos, vel, angvel, b.radius, b.mass, b.inertia, decel)
+            qfrc[ds] = torque(qpos[qs], qvel[ds])
+            if qpos[bq + 2] <= touch:
+                w, x, y, z = qpos[bq + 3], qpos[bq + 4], qpos[bq + 5], qpos[bq + 6]
+                lx, ly, lz = qvel[bd + 3], qvel[bd + 4], qvel[bd + 5]
+                wx = (1 - 2 * (y * y + z * z)) * lx + 2 * (x * y - w * z) * ly + 2 * (x * z + w * y) * lz
+                wy = 2 * (x * y + w * z) * lx + (1 - 2 * (x * x + z * z)) * ly + 2 * (y * z - w * x) * lz
+                f, t = rolling_resistance_floats((0.0, 0.0, qpos[bq + 2]), (qvel[bd], qvel[bd + 1], 0.0),
+                                                 (wx, wy, 0.0), b.radius, b.mass, b.inertia, decel)
                 xfrc[:3] = f
                 xfrc[3:] = t
-            elif xfrc.any():
+                pushed = True
+            elif pushed:
                 xfrc[:] = 0.0
+                pushed = False
             mj_step(m, d)
 
     def total_mass(self) -> float:

@@ -277,23 +277,26 @@ def leg_inertia(side: str, q_pose: np.ndarray, robot=None) -> float:
     return composite_inertia(names, q, hip_point(side), axis, robot=robot)
 
 
-def hip_torque(side: str, omega_k: float) -> float:
+def hip_torque(side: str, omega_k: float, robot=None) -> float:
     """tau_h of the explicit plans (`max_impulse_as_written`, `max_impulse_tuned`): the
-    serial adult135's hip-pitch torque (2 servos) averaged over an acceleration from rest
-    to omega_k on the linear torque-speed line, whatever robot runs the plan. The plan
-    derived from the robot (core/kick_plan.py) uses the running robot's actuators."""
-    from .robot import ADULT135, NO_LOAD_SPEED, STALL_TORQUE
-    j = ADULT135.joint(f"{side[0]}_hip_pitch")
-    return STALL_TORQUE * j.servos * (1.0 - omega_k / (2.0 * NO_LOAD_SPEED))
+    hip-pitch swing torque of the running robot's motors (core.servo.hip_swing_torque:
+    the hip's 2 servos on serial adult135, thigh + shank on adult135_pk) averaged over
+    an acceleration from rest to omega_k. The torque-speed line is linear, so the
+    average is its value at omega_k / 2. `robot` defaults to adult135. The plan
+    derived from the robot (core/kick_plan.py) takes the torque left at omega_k instead."""
+    from .robot import ADULT135
+    from .servo import hip_swing_torque
+    return float(hip_swing_torque(robot or ADULT135, 0.5 * float(omega_k), side))
 
 
 def plan_max_impulse(side: str, q_pose: np.ndarray, r_b: float, x_b: float, z_h: float,
                      omega_k: float | None = None, theta_ext: float = 0.15, knee_gain: float = 0.0,
-                     alpha_scale: float = 1.0) -> MaxImpulseKick:
+                     alpha_scale: float = 1.0, robot=None) -> MaxImpulseKick:
     """The kick for a ball at x_b. alpha_k = alpha_scale * tau_h / I_l: alpha_scale = 1
     is Eq. 4 as written; a smaller value plans a slower swing-up that the servo can
     follow (its torque falls along the torque-speed line, gravity and the trunk's
-    reaction take their share), a free parameter tuned like the waveform's."""
+    reaction take their share), a free parameter tuned like the waveform's. tau_h and
+    I_l are the running `robot`'s (default adult135)."""
     from .robot import NO_LOAD_SPEED
     omega_k = NO_LOAD_SPEED if omega_k is None else float(omega_k)
     if not 0.0 < omega_k <= NO_LOAD_SPEED + 1e-12:
@@ -302,6 +305,6 @@ def plan_max_impulse(side: str, q_pose: np.ndarray, r_b: float, x_b: float, z_h:
         raise ValueError(f"x_b ({x_b} m) must exceed the ball radius ({r_b} m): the ball would overlap the foot")
     if not 0.0 < alpha_scale <= 1.0:
         raise ValueError(f"alpha_scale must be in (0, 1], got {alpha_scale}")
-    alpha = alpha_scale * hip_torque(side, omega_k) / leg_inertia(side, q_pose)
+    alpha = alpha_scale * hip_torque(side, omega_k, robot) / leg_inertia(side, q_pose, robot)
     return MaxImpulseKick(r_b=r_b, x_b=x_b, z_h=z_h, omega_k=omega_k, alpha_k=alpha, theta_ext=theta_ext,
                           knee_gain=knee_gain)

@@ -156,6 +156,51 @@ def joint_torque(xp, q_ref, q, qd, servo: ServoParams, qd_ref=None, tau_ff=None)
     return xp.matmul(A.T, tau_a)
 
 
+class ServoHold:
+    """The servo holding one reference (q_ref, and the optional qd_ref / tau_ff) for
+    many physics steps: `joint_torque` with everything that does not depend on the
+    measured state computed once, for the CPU backends' inner loop (a physics step
+    pays about 6 us instead of 11 us of Python). Same torques as `joint_torque` up to
+    rounding (tests/test_servo.py), by the identity
+        clip(u, lower, upper) = clip(clip(u + b, -stall, stall) - b, -stall, stall)
+    with b = stall qd / no_load, the back-EMF term of `torque_limits`' line."""
+
+    def __init__(self, servo: ServoParams, q_ref, qd_ref=None, tau_ff=None):
+        kp, kd, stall, no_load = (np.asarray(v, float) for v in servo.as_tuple())
+        A, ref_map, ref_offset = servo.map_tuple()
+        self.A = None if A is None else np.ascontiguousarray(A, float)
+        self.AT = None if A is None else np.ascontiguousarray(np.asarray(A, float).T)
+        th_ref = np.asarray(q_ref, float) if A is None else ref_map @ np.asarray(q_ref, float) + ref_offset
+        target = kp * th_ref
+        if qd_ref is not None:
+            target = target + kd * (np.asarray(qd_ref, float) if A is None else ref_map @ np.asarray(qd_ref, float))
+        if tau_ff is not None:
+            ff = np.asarray(tau_ff, float)
+            target = target + (ff if A is None else _feedforward_map(np.asarray(A)) @ ff)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            self.kb = np.where(np.isfinite(no_load) & np.isfinite(stall), stall / no_load, 0.0)
+        self.target, self.kp, self.kd_eff = target, kp, kd - self.kb
+        self.hi, self.lo = stall, -stall
+        self._v, self._b = np.empty(len(kp)), np.empty(len(kp))
+
+    def torque(self, q, qd) -> np.ndarray:
+        """Joint torques at the measured joint state (q, qd); a new array."""
+        if self.A is None:
+            th, thd = q, qd
+        else:
+            th, thd = self.A @ q, self.A @ qd
+        v, b = self._v, self._b
+        np.multiply(self.kb, thd, out=b)
+        np.subtract(self.target, self.kp * th, out=v)
+        v -= self.kd_eff * thd  # v = u + b
+        np.maximum(v, self.lo, out=v)
+        np.minimum(v, self.hi, out=v)
+        v -= b
+        np.maximum(v, self.lo, out=v)
+        np.minimum(v, self.hi, out=v)
+        return v.copy() if self.A is None else self.AT @ v
+
+
 def hip_swing_torque(robot: Robot, omega, side: str = "right", servo: ServoParams | None = None):
     """Hip-pitch torque the motors give a pure hip-pitch swing at hip speed `omega`
     (rad/s, either sign; magnitude returned), the knee held: the sum over motors a of

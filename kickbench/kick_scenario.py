@@ -78,7 +78,7 @@ def _range_list(t, key, default, lo, hi, allowed):
     return tuple(float(x) for x in vals)
 
 
-def parse_kicks(root, data, path):
+def parse_kicks(root, data, path, robot: str = "adult135"):
     from .scenario import _Table, in_range
 
     kicks = []
@@ -108,8 +108,8 @@ def parse_kicks(root, data, path):
                                     allowed="an extension angle from 0 to 0.6 rad")
             kw["knee_gain"] = t.get("knee_gain", float, 0.0, check=in_range(-1.0, 1.0),
                                     allowed="a knee modifier gain from -1 to 1")
-            kw["alpha_scale"] = t.get("alpha_scale", float, 1.0, check=lambda v: 0.1 <= v <= 1.0,
-                                      allowed="a share of Eq. 4's acceleration from 0.1 to 1")
+            kw["alpha_scale"] = t.get("alpha_scale", float, 1.0, check=lambda v: 0.05 <= v <= 1.0,
+                                      allowed="a share of Eq. 4's acceleration from 0.05 to 1")
         else:
             kw["forward"] = t.get("forward", float, 0.20, check=in_range(0.0, 0.4), allowed="a forward swing from 0 to 0.4 m")
             kw["backswing"] = t.get("backswing", float, 0.06, check=in_range(0.0, 0.2), allowed="a backswing from 0 to 0.2 m")
@@ -152,21 +152,22 @@ def parse_kicks(root, data, path):
     g.done()
     for i, k in enumerate(kicks):
         if k.approach == "max_impulse" and k.plan == "explicit" and placements is not None:
-            _check_swing_within_limits(root, i, k, placements)
+            _check_swing_within_limits(root, i, k, placements, robot)
     return kicks, placements, kick_gait
 
 
-def _check_swing_within_limits(root, i, k: KickApproach, placements: Placements) -> None:
+def _check_swing_within_limits(root, i, k: KickApproach, placements: Placements, robot: str) -> None:
     """theta_post (the swing's peak) added to the standing hip pitch must stay inside
     the hip pitch joint limit, for the farthest ball of the placements."""
     from .core.controller import Controller
     from .core.kicks import plan_max_impulse
-    ctrl = Controller()
+    from .core.robot import robot_by_name
+    ctrl = Controller(robot=robot_by_name(robot))
     q = ctrl.standing_pose()
     hip = q[ctrl.robot.joint_names.index(f"{k.leg[0]}_hip_pitch")]
     for x_b in (min(placements.x_b), max(placements.x_b)):
         plan = plan_max_impulse(k.leg, q, 0.11, x_b, ctrl.config.hip_height, k.omega_k, k.theta_ext,
-                                alpha_scale=k.alpha_scale)
+                                alpha_scale=k.alpha_scale, robot=ctrl.robot)
         if hip - plan.theta_post < HIP_PITCH_RANGE[0] or hip - plan.theta_pre > HIP_PITCH_RANGE[1]:
             root.fail(f"kick[{i}].theta_ext", k.theta_ext,
                       f"a swing that keeps the hip pitch inside {HIP_PITCH_RANGE} rad; with x_b = {x_b} m "

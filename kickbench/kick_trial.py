@@ -51,7 +51,8 @@ def plan_kick(sc: Scenario, kick: KickApproach, controller: Controller, x_b: flo
         return derive_max_impulse(controller.robot, kick.leg, controller.standing_pose(), sc.ball.radius, x_b,
                                   cfg.hip_height, cfg.gait.foot_y, sc.placements.noise, kick.kick_step_hz)[0]
     return kicks.plan_max_impulse(kick.leg, controller.standing_pose(), sc.ball.radius, x_b, cfg.hip_height,
-                                  kick.omega_k, kick.theta_ext, kick.knee_gain, kick.alpha_scale)
+                                  kick.omega_k, kick.theta_ext, kick.knee_gain, kick.alpha_scale,
+                                  robot=controller.robot)
 
 
 @dataclass

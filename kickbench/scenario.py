@@ -230,7 +230,7 @@ def parse(data: dict, path: str = "<scenario>") -> Scenario:
         walks.append(Walk(wname, vel, duration, steps))
 
     from . import kick_scenario  # kick approaches and placements (their own keys)
-    kicks, placements, kick_gait = kick_scenario.parse_kicks(root, data, path)
+    kicks, placements, kick_gait = kick_scenario.parse_kicks(root, data, path, robot)
     root.done()
     if not walks and not kicks:
         raise ScenarioError(f"{path}: the scenario has no [[walk]] and no [[kick]] entries: nothing to run")

@@ -45,11 +45,13 @@ from .scenario import Scenario, parse
 GRIDS = {
     # Each axis brackets its optimum (peak 0.8 and theta_ext 0.0 added when the optimum sat
     # on the old grid's edge; peak 0.9, the scenario's largest, and alpha_scale 0.3 and 0.5 when
-    # adult135_pk's optima sat at 0.8 and 0.4);
+    # adult135_pk's optima sat at 0.8 and 0.4); alpha_scale reaches down to 0.1 since tau_h
+    # is the running robot's (adult135_pk's thigh + shank give 4x the serial hip's torque,
+    # so its optimum, 0.7 of the serial tau_h, is 0.18 of its own);
     # width stops at the scenario's largest allowed half-width, 0.5.
     "waveform": dict(forward=[0.10, 0.15, 0.20, 0.25, 0.30], peak=[0.5, 0.6, 0.7, 0.8, 0.9], width=[0.3, 0.4, 0.5],
                      backswing=[0.0, 0.05, 0.10, 0.15], lift=[0.03]),
-    "max_impulse": dict(alpha_scale=[0.3, 0.4, 0.5, 0.7, 1.0], theta_ext=[0.0, 0.05, 0.15], knee_gain=[-0.9, -0.6, -0.3, 0.0],
+    "max_impulse": dict(alpha_scale=[0.1, 0.15, 0.2, 0.25, 0.3, 0.5, 0.7, 1.0], theta_ext=[0.0, 0.05, 0.15], knee_gain=[-0.9, -0.6, -0.3, 0.0],
                         omega_k=[3.0, 3.87]),
 }
 MIN_TRIALS = 5  # fewer trials per configuration overstate the winner (issue 10: 3.76 m on 2 trials, 2.69 m on 10)

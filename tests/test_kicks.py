@@ -178,3 +178,22 @@ def test_waveform_ends_at_touch_down(peak, width):
     back = swing_offset(np, kicks.WAVEFORM, WaveformKick(0.0, 0.05, peak, width, 0.0).param(ds, ss), ds + s_half * ss)[0]
     assert dx_half - back == pytest.approx(0.5 * wf.forward, rel=1e-9)
     assert swing_offset(np, kicks.WAVEFORM, p, ds + peak * ss)[0] == pytest.approx(wf.forward)
+
+
+def test_explicit_plan_tau_h_is_the_running_robots():
+    """Eq. 4's tau_h for the explicit plans comes from the robot that runs them: the
+    hip's 2 servos on serial adult135, thigh + shank (4 + 4 servos) on adult135_pk,
+    averaged along the torque-speed line from rest to omega_k."""
+    from kickbench.core.controller import Controller
+    from kickbench.core.robot import ADULT135, NO_LOAD_SPEED, STALL_TORQUE, robot_by_name
+    pk = robot_by_name("adult135_pk")
+    for omega in (2.0, NO_LOAD_SPEED):
+        line = 1.0 - omega / (2.0 * NO_LOAD_SPEED)
+        assert kicks.hip_torque("right", omega) == pytest.approx(2 * STALL_TORQUE * line)
+        assert kicks.hip_torque("right", omega, ADULT135) == pytest.approx(2 * STALL_TORQUE * line)
+        assert kicks.hip_torque("left", omega, pk) == pytest.approx(8 * STALL_TORQUE * line)
+    q = Controller(robot=pk).standing_pose()
+    k = kicks.plan_max_impulse("right", q, 0.11, 0.2, 0.6, robot=pk)
+    assert k.alpha_k == pytest.approx(kicks.hip_torque("right", NO_LOAD_SPEED, pk) / kicks.leg_inertia("right", q, pk))
+    serial = kicks.plan_max_impulse("right", Controller().standing_pose(), 0.11, 0.2, 0.6)
+    assert k.alpha_k > 3.5 * serial.alpha_k

@@ -86,3 +86,41 @@ def test_a_back_driven_joint_cannot_free_wheel_past_no_load():
         qd += (tau + push) / inertia * dt
     # steady state: stall (1 - r) + push = 0  ->  r = 1 + push / stall
     assert qd / NO_LOAD_SPEED == pytest.approx(1.0 + push / STALL_TORQUE, rel=1e-3)
+
+
+@pytest.mark.parametrize("robot_name", ["adult135", "adult135_pk"])
+@pytest.mark.parametrize("feedforward", [False, True])
+def test_servo_hold_gives_joint_torque(robot_name, feedforward):
+    """ServoHold (the CPU backends' inner loop) against the servo model's definition,
+    joint_torque, over random references and states reaching beyond no-load speed and
+    past the stall torque, so every branch of the envelope is taken."""
+    from kickbench.core.robot import robot_by_name
+    from kickbench.core.servo import ServoHold, actuator_torque, joint_torque
+    sp = servo_params(robot_by_name(robot_name))
+    rng = np.random.default_rng(7)
+    on_line = braking = 0
+    for _ in range(200):
+        q_ref, q = rng.normal(0.0, 0.5, (2, 20))
+        qd = rng.normal(0.0, 1.5 * NO_LOAD_SPEED, 20)
+        qd_ref, tau_ff = (rng.normal(0.0, 2.0, 20), rng.normal(0.0, 5.0, 20)) if feedforward else (None, None)
+        want = joint_torque(np, q_ref, q, qd, sp, qd_ref, tau_ff)
+        got = ServoHold(sp, q_ref, qd_ref, tau_ff).torque(q, qd)
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-9)
+        A = np.eye(20) if sp.A is None else sp.A
+        ref_map, ref_offset = (A, np.zeros(20)) if sp.A is None else (sp.ref_map, sp.ref_offset)
+        tau_a = actuator_torque(np, q_ref, q, qd, *sp.as_tuple(), A, ref_map, ref_offset, qd_ref, tau_ff)
+        lo, hi = torque_limits(np, A @ qd, sp.stall, sp.no_load)
+        motor = np.isfinite(sp.stall)
+        on_line += int(np.sum(motor & ((np.isclose(tau_a, hi) & (hi < sp.stall)) | (np.isclose(tau_a, lo) & (lo > -sp.stall)))))
+        braking += int(np.sum(motor & (hi < 0)))
+    assert on_line > 100 and braking > 100  # the sloped envelope and the braking branch both bound torques
+
+
+def test_servo_hold_reuses_the_reference():
+    """One ServoHold serves many steps: its torque depends only on the state it is given."""
+    from kickbench.core.servo import ServoHold
+    sp = servo_params()
+    hold = ServoHold(sp, np.full(20, 0.2))
+    a = hold.torque(np.zeros(20), np.zeros(20))
+    hold.torque(np.ones(20), np.full(20, 3.0))
+    np.testing.assert_array_equal(hold.torque(np.zeros(20), np.zeros(20)), a)
