@@ -174,7 +174,8 @@ def configurations(sc: Scenario, approach: str, grid: dict[str, list[float]]):
     kicks, combos, excluded = [], [], []
     for v in itertools.product(*grid.values()):
         c = dict(zip(grid, v))
-        data = {"scenario": {"name": "tuning grid"}, "kick": [dict(name=f"c{len(kicks):03d}", approach=approach, **c)]}
+        data = {"scenario": {"name": "tuning grid"}, "robot": {"name": sc.robot},  # the swing limit is the robot's
+                "kick": [dict(name=f"c{len(kicks):03d}", approach=approach, **c)]}
         if pl is not None:
             data["placement"] = dict(kind=pl.kind, x_b=list(pl.x_b), lateral=list(pl.lateral), angle=list(pl.angle),
                                      count=pl.count, noise=pl.noise)

@@ -114,9 +114,15 @@ def test_tiny_tuning_run_on_mujoco(tmp_path):
 
 
 def test_grid_points_beyond_the_hip_range_are_excluded_with_the_reason():
+    """The swing limit is checked on the scenario's robot: adult135_pk's thigh + shank give
+    its plans 4x the serial hip's tau_h, so a smaller alpha_scale still stops the swing in range."""
+    from dataclasses import replace
     sc = load(SCENARIO)
-    grid = dict(alpha_scale=[0.3, 1.0], theta_ext=[0.15], knee_gain=[-0.3], omega_k=[3.87])
+    assert sc.robot == "adult135_pk"
+    grid = dict(alpha_scale=[0.05, 0.3, 1.0], theta_ext=[0.15], knee_gain=[-0.3], omega_k=[3.87])
     kicks, combos, excluded = tuning.configurations(sc, "max_impulse", grid)
-    assert [c["alpha_scale"] for c in combos] == [1.0] and [k.name for k in kicks] == ["c000"]
-    assert len(excluded) == 1 and excluded[0]["params"]["alpha_scale"] == 0.3
+    assert [c["alpha_scale"] for c in combos] == [0.3, 1.0] and [k.name for k in kicks] == ["c000", "c001"]
+    assert len(excluded) == 1 and excluded[0]["params"]["alpha_scale"] == 0.05
     assert "hip pitch" in excluded[0]["reason"] and "theta_post" in excluded[0]["reason"]
+    _, serial, _ = tuning.configurations(replace(sc, robot="adult135"), "max_impulse", grid)
+    assert [c["alpha_scale"] for c in serial] == [1.0]
