@@ -1,6 +1,7 @@
 """The paper's kick planned from the robot model (core/kick_plan.py, docs/kicks.md)."""
 from __future__ import annotations
 
+from pathlib import Path
 import dataclasses
 import math
 
@@ -103,7 +104,7 @@ def test_scenario_plan_robot_refuses_the_keys_it_derives():
 
 
 def test_the_paper_scenario_names_the_derived_kick_the_papers():
-    sc = load("scenarios/paper_table1.toml")
+    sc = load(Path(__file__).resolve().parents[1] / "scenarios" / "paper_table1.toml")
     by = {k.name: k for k in sc.kicks}
     assert sc.robot == "adult135_pk"
     assert by["max_impulse"].plan == "robot" and by["max_impulse_as_written"].plan == "explicit"
