@@ -50,8 +50,26 @@ def timestep_choice(scene: Scene) -> list[dict]:
     return out
 
 
-def kick_cost(timestep: float, trials: int = 4) -> float:
-    """Simulated seconds per wall second of paper_table1 kick trials on MuJoCo, one core."""
+class _TimedMujoco:
+    """The mujoco module with mj_step timed: how much of a trial's wall time is physics."""
+
+    def __init__(self, mj):
+        self._mj, self.seconds = mj, 0.0
+
+    def __getattr__(self, name):
+        return getattr(self._mj, name)
+
+    def mj_step(self, m, d):
+        t0 = time.perf_counter()
+        self._mj.mj_step(m, d)
+        self.seconds += time.perf_counter() - t0
+
+
+def kick_cost(timestep: float, trials: int = 4) -> dict:
+    """Simulated seconds per wall second of paper_table1 kick trials on MuJoCo, one core
+    (`rtf`), and the share of that wall time spent inside mj_step (`physics_share`), the
+    same-process baseline: 1 / physics_share is the speed-up that a free controller,
+    servo and metrics loop would give at most."""
     from kickbench.kick_trial import run_kick
     from kickbench.runner import trial_seed
     from kickbench.scenario import load
@@ -60,14 +78,18 @@ def kick_cost(timestep: float, trials: int = 4) -> float:
     b = get_backend("mujoco")
     b.build(scene_for(sc))
     ctrl = controller_for(sc)
+    names = [w.name for w in sc.walks] + [k.name for k in sc.kicks]
+    run_kick(b, sc, sc.kicks[0], 0, 0, trial_seed(sc, names.index(sc.kicks[0].name), 0, 0), controller=ctrl)  # warm-up
+    timed = b._mj = _TimedMujoco(b._mj)
     sim = wall = 0.0
-    for ci, kick in enumerate(sc.kicks):
+    for kick in sc.kicks:
         for t in range(trials):
             t0 = time.perf_counter()
-            row = run_kick(b, sc, kick, 0, t, trial_seed(sc, ci, 0, t), controller=ctrl)
+            row = run_kick(b, sc, kick, 0, t, trial_seed(sc, names.index(kick.name), 0, t), controller=ctrl)
             wall += time.perf_counter() - t0
             sim += row.sim_time_s
-    return sim / wall
+    b._mj = timed._mj
+    return dict(rtf=sim / wall, physics_share=timed.seconds / wall)
 
 
 def main():
@@ -100,7 +122,8 @@ def main():
     lines += [f"| {c['timestep']} | {c['e_1m'][0]:.3f}-{c['e_1m'][1]:.3f} | {c['e_015m'][0]:.3f}-{c['e_015m'][1]:.3f} |"
               for c in choice]
     lines += ["", "MuJoCo kick trials (paper_table1, 4 trials per case, one core, same process):", ""]
-    lines += [f"- timestep {dt} s: {v:.1f} x real time" for dt, v in cost.items()]
+    lines += [f"- timestep {dt} s: {v['rtf']:.1f} x real time; {100 * v['physics_share']:.0f} % of the wall time inside "
+              f"mj_step (physics alone would run at {v['rtf'] / v['physics_share']:.1f} x)" for dt, v in cost.items()]
     text = "\n".join(lines) + "\n"
     print(text)
     out = Path(args.out)
