@@ -162,8 +162,10 @@ def test_serial_servo_is_bit_identical():
         assert np.array_equal(servo_torque(np, q_ref, q, qd, *sp.as_tuple()), old)
 
 
-def test_serial_run_servo_is_bit_identical_on_mujoco():
-    """MuJoCo's inlined run_servo and Backend.run_servo against a hand loop with the old formula."""
+def test_serial_run_servo_matches_the_formula_on_mujoco():
+    """MuJoCo's inlined run_servo and Backend.run_servo (both core.servo.ServoHold) are
+    bit-identical to each other, and within rounding of a hand loop with the old formula
+    (ServoHold evaluates the same envelope in a rearranged, cheaper order)."""
     pytest.importorskip("mujoco")
     from kickbench.backends.base import Backend
     from kickbench.backends.mujoco_backend import MujocoBackend
@@ -185,8 +187,11 @@ def test_serial_run_servo_is_bit_identical_on_mujoco():
                 q, qd = be.joint_state()
                 be.step(_old_servo(q_ref, q, qd), *be.turf_wrench())
         runs.append(be.joint_state())
+    assert np.array_equal(runs[0][0], runs[1][0]) and np.array_equal(runs[0][1], runs[1][1])
     for q, qd in runs[:2]:
-        assert np.array_equal(q, runs[2][0]) and np.array_equal(qd, runs[2][1])
+        np.testing.assert_allclose(q, runs[2][0], rtol=0, atol=1e-10)
+        np.testing.assert_allclose(qd, runs[2][1], rtol=0, atol=1e-8)
+    assert np.abs(runs[2][1]).max() > 0.1  # the servo did move the joints
 
 
 # -- (c) the hip swing gets thigh + shank ------------------------------------------------
