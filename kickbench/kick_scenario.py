@@ -5,6 +5,7 @@ import math
 from dataclasses import dataclass
 
 from .core.robot import NO_LOAD_SPEED
+from .toml_table import _Table, in_range
 
 APPROACHES = ("max_impulse", "waveform")
 PLANS = ("explicit", "robot")
@@ -79,8 +80,6 @@ def _range_list(t, key, default, lo, hi, allowed):
 
 
 def parse_kicks(root, data, path, robot: str = "adult135"):
-    from .scenario import _Table, in_range
-
     kicks = []
     root.seen.add("kick")
     raw = data.get("kick", [])
