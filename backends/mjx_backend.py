@@ -27,10 +27,15 @@ the dict a report prints. MJX runs in float32 unless ``jax_enable_x64`` is set.
 Per-trial outputs (`BatchResult`) are computed on the device and are enough for a
 kick: ball distance (final minus start, horizontal), ball-robot contact (which
 geoms, first time), fall and divergence, and the kick metrics of
-kickbench.kick_metrics, evaluated inside the physics sub-step scan with the same
+core.kick_metrics, evaluated inside the physics sub-step scan with the same
 functions and sampling rule as the CPU loop (every physics step of a tick that
 `kick_metrics.fine` asks for, once per tick otherwise), so CPU and MJX rows mean
 the same.
+
+The backend takes arrays (a stacked core.gait.Plan, ball positions, a
+BallPlacement) and a core Controller, and returns arrays (BatchResult); it never
+sees a scenario. The runner turns scenario cells into those arrays and the
+results into rows (kickbench.batch_kicks).
 """
 from __future__ import annotations
 
@@ -41,18 +46,18 @@ from typing import Any, Callable
 
 import numpy as np
 
+from ..core import kick_metrics as km
 from ..core import turf
 from ..core.controller import Controller, CtrlState, Obs
-from ..core.gait import Plan
+from ..core.gait import KICK_PARAMS, Plan
 from ..core.kinematics import quat_to_mat
 from ..core.mjcf import BALL_CONTACT_GEOMS, compile_scene
 from ..core.robot import JOINT_NAMES, LEG_JOINTS, Scene
 from ..core.servo import ServoParams, actuator_torque, servo_params, servo_torque
-from .. import kick_metrics as km
 from .base import Backend, Observation, ResetState
 
-# Same thresholds as kickbench.sim (imported lazily there would be circular-safe,
-# but keep the numbers visible here; test_mjx_parity checks they agree).
+# Same thresholds as kickbench.sim, which a backend does not import (layering:
+# docs/backends.md); test_mjx_parity checks they agree.
 FALL_HEIGHT = 0.5
 FALL_TILT = math.radians(45.0)
 DIVERGED_SPEED = 100.0
@@ -244,7 +249,7 @@ def stack_plans(plans: list[Plan]) -> Plan:
 # --------------------------------------------------------------------------- backend
 class MjxBackend(Backend):
     name = "mjx"
-    batched = True  # the runner hands it all its cells at once (run_cells)
+    batched = True  # the runner batches its kick cells through simulate_batch (kickbench.batch_kicks)
     extra = "mjx"
 
     def __init__(self, options: MjxOptions | None = None, device=None) -> None:
@@ -253,7 +258,8 @@ class MjxBackend(Backend):
         self.device = device
         self._compiled: dict[tuple, Any] = {}
         self.compile_times: dict[tuple, float] = {}
-        # Trials per device call in run_cells; KICKBENCH_MJX_CHUNK overrides (GPU memory).
+        # Trials per device call when the runner batches kick cells (kickbench.batch_kicks);
+        # KICKBENCH_MJX_CHUNK overrides (GPU memory).
         import os
         self.chunk_size = int(os.environ.get("KICKBENCH_MJX_CHUNK", "4096"))
 
@@ -583,7 +589,7 @@ class MjxBackend(Backend):
             foot_to=S((batch, plan_size, 2, 3), fd), zmp_from=S((batch, plan_size, 2), fd),
             zmp_to=S((batch, plan_size, 2), fd), lift=S((batch, plan_size), fd),
             kick_kind=S((batch, plan_size), np.int32),
-            kick_param=S((batch, plan_size, _kick_params()), fd))
+            kick_param=S((batch, plan_size, KICK_PARAMS), fd))
         t = time.perf_counter()
         place_spec = (S((batch,), fd), S((batch,), np.int32), S((batch, 2), fd), S((batch,), fd), S((batch,), fd))
         exe = fn.lower(self.mx, self.dx0, plan_spec, S((batch, self.model.nq), fd),
@@ -670,12 +676,6 @@ class MjxBackend(Backend):
             kick={key[5:]: v for key, v in res.items() if key.startswith("kick_")},
             trunk_traj=res.get("trunk_traj"), compile_time=compile_s, run_time=run_s, n_ticks=n_ticks,
             decimation=decimation, chunk_size=chunk, settings=self.settings())
-
-    def run_cells(self, sc, cells, stamp=None, chunk: int | None = None):
-        """The runner's entry for a batching backend: one TrialRow per kick cell,
-        the same protocol and columns as the CPU backends (kickbench.batch_kicks)."""
-        from ..batch_kicks import run_kick_cells
-        yield from run_kick_cells(self, sc, cells, stamp, chunk=chunk or self.chunk_size)
 
     # -- raw stepping (benchmarks) ------------------------------------------------
     def raw_step_fn(self, n_steps: int):
@@ -829,11 +829,6 @@ def _servo_key(servo: ServoParams) -> tuple:
     if servo.A is None:
         return key
     return key + tuple(tuple(np.asarray(v, float).ravel().round(12).tolist()) for v in servo.map_tuple())
-
-
-def _kick_params() -> int:
-    from ..core.gait import KICK_PARAMS
-    return KICK_PARAMS
 
 
 __all__ = ["BallPlacement", "BatchResult", "MjxBackend", "MjxOptions", "FAST", "REFERENCE_LIKE", "stack_plans"]

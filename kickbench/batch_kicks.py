@@ -13,6 +13,7 @@ from .core.gait import Plan
 from .kick_trial import PARKED_BALL, REST_SPEED, kick_window_end, metric_columns, planned_foot_speed, setup_kick
 from .results import NAN, TrialRow
 from .scenario import Scenario
+from .seeds import trial_seed
 from .trials import controller_for
 
 
@@ -25,10 +26,13 @@ def ball_offset(su) -> np.ndarray:
     return np.array([xy[0], xy[1], 0.0])
 
 
-def run_kick_cells(backend, sc: Scenario, cells, stamp: dict | None = None, chunk: int = 4096) -> Iterator[TrialRow]:
-    """Rows for `cells` (kick cells only), `chunk` trials per device batch."""
-    from .runner import trial_seed
-
+def run_kick_cells(backend, sc: Scenario, cells, stamp: dict | None = None, chunk: int | None = None) -> Iterator[TrialRow]:
+    """Rows for `cells` (kick cells only) on a batching backend, `chunk` trials per
+    device batch (default: the backend's chunk_size, else 4096). The runner's entry
+    for a batching backend: the scenario's cells become stacked plans and ball
+    placements for `backend.simulate_batch`, whose arrays become one TrialRow per
+    cell, the same protocol and columns as the CPU backends (kickbench.kick_trial)."""
+    chunk = chunk or getattr(backend, "chunk_size", 4096)
     controller = controller_for(sc)
     names = [w.name for w in sc.walks] + [k.name for k in sc.kicks]
     kicks = {k.name: k for k in sc.kicks}

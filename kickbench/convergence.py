@@ -142,7 +142,7 @@ def run_tasks(tasks: list[Task], jobs: int = 1, progress: bool = False) -> list[
             t0 = tasks[idx[0]]
             be = runner._backend(t0.cell.backend, t0.sc)
             by_key = {tasks[i].cell.key(): i for i in idx}
-            for row in be.run_cells(t0.sc, [tasks[i].cell for i in idx], {}):
+            for row in runner.run_batched(be, t0.sc, [tasks[i].cell for i in idx], {}):
                 results[by_key[row.key()]] = (row, float(be.timestep))
                 bar.update(1)
         jobs = max(1, min(jobs, len(pooled))) if pooled else 1

@@ -8,7 +8,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from . import kick_metrics as km
+from .core import kick_metrics as km
 from .core import kicks
 from .core.controller import Controller
 from .core.kick_plan import derive_max_impulse

@@ -39,7 +39,7 @@ class TrialRow:
     contact: bool = False  # the kicking foot (or shank) touched the ball
     ball_distance_m: float = NAN  # ball travel, start to rest (or timeout)
     ball_at_rest: bool = False
-    # Kick metrics (kickbench.kick_metrics, the same definition on CPU engines and MJX):
+    # Kick metrics (kickbench.core.kick_metrics, the same definition on CPU engines and MJX):
     # sampled every physics step from the ball's placement until WINDOW_AFTER (1 s)
     # after the kick step ends, or until all are measured and the ball is out of reach.
     # Contact is geometric: ball centre within radius + 2 mm of the kicking foot's box

@@ -7,9 +7,11 @@ import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
+from typing import Iterator
 
 from .results import TrialRow, append_row, git_commit, host_info, read_rows, write_run_json
 from .scenario import Scenario
+from .seeds import trial_seed  # also kickbench.runner.trial_seed, the path tests and tools use
 
 
 @dataclass(frozen=True)
@@ -21,13 +23,6 @@ class Cell:
 
     def key(self) -> tuple:
         return (self.backend, self.case, self.placement, self.trial)
-
-
-def trial_seed(sc: Scenario, case_index: int, placement: int, trial: int) -> int:
-    """The trial's randomization depends on the scenario, case, placement and
-    trial only, never on the backend: trial i is the same experiment everywhere."""
-    import numpy as np
-    return int(np.random.SeedSequence([sc.seed, case_index, placement, trial]).generate_state(1)[0])
 
 
 def cells_for(sc: Scenario, backends: list[str], trials: int) -> list[Cell]:
@@ -95,6 +90,14 @@ def _is_batched(name: str) -> bool:
     return info.available and getattr(_load(info.target), "batched", False)
 
 
+def run_batched(be, sc: Scenario, cells: list[Cell], stamp: dict | None = None) -> Iterator[TrialRow]:
+    """Rows for `cells` on a batching backend `be` (MJX; kick cells only), yielded
+    chunk by chunk: kickbench.batch_kicks turns the cells into the arrays of
+    `be.simulate_batch` and its arrays into rows. The backend never sees a scenario."""
+    from .batch_kicks import run_kick_cells
+    return run_kick_cells(be, sc, cells, stamp)
+
+
 def _worker(args):
     sc, cell, stamp = args
     return run_cell(sc, cell, stamp)
@@ -148,8 +151,8 @@ def run(sc: Scenario, backends: list[str], trials: int, jobs: int, out_dir: Path
             append_row(csv_path, row)
         bar.update(1)
 
-    # Backends that batch trials on one device (MJX) run their cells themselves,
-    # yielding rows chunk by chunk; every other backend runs a cell per process.
+    # Backends that batch trials on one device (MJX) get all their cells at once
+    # (run_batched), yielding rows chunk by chunk; every other backend runs a cell per process.
     batching = {b: _is_batched(b) for b in {c.backend for c in todo}}  # one registry look-up per backend
     batched = [c for c in todo if batching[c.backend]]
     todo = [c for c in todo if not batching[c.backend]]
@@ -160,7 +163,7 @@ def run(sc: Scenario, backends: list[str], trials: int, jobs: int, out_dir: Path
             if out_dir is not None and hasattr(be, "settings"):  # e.g. MJX's speed settings, for the report
                 meta.setdefault("backend_settings", {})[name] = be.settings()
                 write_run_json(out_dir / "run.json", dict(meta, status="running"))
-            for row in be.run_cells(sc, [c for c in batched if c.backend == name], stamp):
+            for row in run_batched(be, sc, [c for c in batched if c.backend == name], stamp):
                 finish(row)
         if todo and jobs == 1:
             for c in todo:

@@ -39,7 +39,8 @@ from typing import Callable, Iterable
 import numpy as np
 
 from .results import TrialRow, git_commit, write_run_json
-from .runner import Cell, run_cell, trial_seed
+from .runner import Cell, run_cell
+from .seeds import trial_seed
 from .scenario import Scenario, parse
 
 GRIDS = {
@@ -201,7 +202,7 @@ def run_stage(sc: Scenario, kicks, stage: str, stage_seed: int, trials: int, bac
               pool=None, progress: bool = False) -> dict[str, list[TrialRow]]:
     """Run every kick of `kicks` (placements x trials) as case 0 of its own variant
     with scenario seed `stage_seed`; rows per kick name, ordered (placement, trial)."""
-    from .runner import _backend, _is_batched
+    from .runner import _backend, _is_batched, run_batched
     tasks = [(_variant(sc, stage, stage_seed, k), Cell(backend, k.name, p, t), stamp)
              for k in kicks for p in range(_n_place(sc)) for t in range(trials)]
     rows: dict[tuple, TrialRow] = {}
@@ -211,7 +212,7 @@ def run_stage(sc: Scenario, kicks, stage: str, stage_seed: int, trials: int, bac
         if _is_batched(backend):  # e.g. MJX: one batch per configuration, in this process
             for k in kicks:
                 v = _variant(sc, stage, stage_seed, k)
-                for r in _backend(backend, v).run_cells(v, [c for _, c, _ in tasks if c.case == k.name], stamp):
+                for r in run_batched(_backend(backend, v), v, [c for _, c, _ in tasks if c.case == k.name], stamp):
                     rows[r.key()] = r
                     bar.update(1)
         elif pool is None:

@@ -1,4 +1,4 @@
-"""kickbench.kick_metrics on synthetic sequences (numpy, and jax.numpy under jit +
+"""kickbench.core.kick_metrics on synthetic sequences (numpy, and jax.numpy under jit +
 lax.scan), and on one real MuJoCo kick."""
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from kickbench import kick_metrics as km
+from kickbench.core import kick_metrics as km
 from kickbench.core.robot import FOOT_HEIGHT, FOOT_TIP_X, HIP_DROP, HIP_Y, LEG_LENGTH
 
 R = 0.11  # ball radius

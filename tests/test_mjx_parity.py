@@ -5,7 +5,7 @@ float64) with the backend's default speed settings (MjxOptions(): Newton, 4
 iterations, 8 line-search iterations, Euler with explicit joint damping); the
 tolerances below hold for that. One compiled shape (3 trials in chunks of 2: the last chunk
 is padded, which the test covers as well) for the walks, and one for the three kicks of the
-paper scenario (the kick metrics, kickbench.kick_metrics, against the CPU rows), keep this
+paper scenario (the kick metrics, kickbench.core.kick_metrics, against the CPU rows), keep this
 under ~2 min on 2 cores.
 """
 from __future__ import annotations
@@ -26,7 +26,7 @@ from kickbench.backends.mujoco_backend import MujocoBackend  # noqa: E402
 from kickbench.core.controller import Controller  # noqa: E402
 from kickbench.core.gait import LEFT, RIGHT, plan_steps  # noqa: E402
 from kickbench.core.robot import Scene  # noqa: E402
-from kickbench.runner import Cell, trial_seed  # noqa: E402
+from kickbench.runner import Cell, run_batched, trial_seed  # noqa: E402
 
 pytestmark = pytest.mark.engine("mjx")
 
@@ -163,7 +163,7 @@ def kick_rows():
     cpu = {k.name: run_kick(be, sc, k, 0, 0, seeds[k.name], controller=ctrl) for k in sc.kicks}
     mb = MjxBackend(MjxOptions(), device=jax.devices("cpu")[0])
     mb.build(scene)
-    mjx = {r.case: r for r in mb.run_cells(sc, [Cell("mjx", k.name, 0, 0) for k in sc.kicks])}
+    mjx = {r.case: r for r in run_batched(mb, sc, [Cell("mjx", k.name, 0, 0) for k in sc.kicks])}
     for name in cpu:
         print(name, {c: (round(getattr(cpu[name], c), 3), round(getattr(mjx[name], c), 3))
                      for c in (*KICK_COLUMNS, "ball_contacts", "ball_distance_m")})

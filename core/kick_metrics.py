@@ -23,11 +23,11 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .core.gait import LEFT, RIGHT
-from .core.kinematics import hip_point, quat_to_mat, rot_x, rot_y, rot_z
-from .core.robot import ADULT135, ANKLE_TO_SOLE, FOOT_HEIGHT, FOOT_TIP_X, SHANK, THIGH
-from .core.turf import CONTACT_SLACK
-from .core.xputil import clip
+from .gait import LEFT, RIGHT
+from .kinematics import hip_point, quat_to_mat, rot_x, rot_y, rot_z
+from .robot import ADULT135, ANKLE_TO_SOLE, FOOT_HEIGHT, FOOT_TIP_X, SHANK, THIGH
+from .turf import CONTACT_SLACK
+from .xputil import clip
 
 TOUCH_TOL = 0.002  # m beyond the ball radius that still counts as touching
 SEPARATION = 0.005  # s out of contact before a new touch counts as a separate contact
