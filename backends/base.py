@@ -109,6 +109,18 @@ class Backend(ABC):
     def close(self) -> None:  # pragma: no cover - engines without resources
         pass
 
+    # -- physical sanity (kickbench.sim checks these every control tick) ----------
+    def fastest_body(self) -> tuple[str, float] | None:
+        """(name, speed m/s) of the robot body whose origin moves fastest, or None
+        where the engine gives no per-body velocities (the trial layer then bounds the
+        trunk's). Observes only."""
+        return None
+
+    def engine_warnings(self) -> list[tuple[str, int, bool]]:
+        """The engine's warnings since the last reset: (name, count, non_finite),
+        non_finite when the engine found a non-finite state. None by default."""
+        return []
+
     # -- shared behaviour, the same on every engine --------------------------
     @property
     def timestep(self) -> float:

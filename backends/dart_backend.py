@@ -181,6 +181,7 @@ class DartBackend(Backend):
         self.skel = skel
         self._bodies = bodies
         self._trunk = bodies[robot.links[0].name]
+        self._bodies = list(bodies.values())
         self._root = skel.getJoint("root")
         self._dofs = np.array([skel.getJoint(n).getIndexInSkeleton(0) for n in JOINT_NAMES])
         self._n_dofs = skel.getNumDofs()
@@ -354,6 +355,17 @@ class DartBackend(Backend):
             base_quat=_mat_to_quat(r), base_linvel=np.array(tr.getLinearVelocity(world, world)),
             gyro=np.array(tr.getAngularVelocity(world, tr)), ball_pos=bp, ball_vel=bv, ball_angvel=bw,
             foot_contact=self.foot_contacts())
+
+    def fastest_body(self):
+        # Each robot body's centre-of-mass velocity (world frame); reads only.
+        best, speed = None, -1.0
+        for body in self._bodies:
+            v = float(np.linalg.norm(body.getCOMLinearVelocity()))
+            if not v <= speed:
+                best, speed = body.getName(), v
+                if not speed == speed:
+                    break
+        return best, speed
 
     def total_mass(self) -> float:
         return float(self.skel.getMass())

@@ -75,6 +75,42 @@ class MujocoBackend(Backend):
             self._striker_q, self._striker_d = m.jnt_qposadr[sj], m.jnt_dofadr[sj]
             self._striker_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "striker")
             self._push_striker()
+        robot = [i for i in range(1, m.nbody) if i not in (self._ball_body, self._striker_body)]
+        contiguous = np.all(np.diff(robot) == 1)
+        self._robot_bodies = slice(robot[0], robot[-1] + 1) if contiguous else np.array(robot)
+        roots = m.body_rootid[robot]
+        self._robot_roots = int(roots[0]) if np.all(roots == roots[0]) else roots
+        self._body_names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, i) for i in robot]
+        self._warning_names = {int(getattr(mujoco.mjtWarning, n)): n for n in dir(mujoco.mjtWarning)
+                               if n.startswith("mjWARN_")}
+
+    def fastest_body(self):
+        # Linear velocity of each robot body's centre of mass from data.cvel (the spatial
+        # velocity at the subtree centre of mass of the body's root), both of the state
+        # mj_step last integrated from: one physics step behind, reads only.
+        d, b = self.data, self._robot_bodies
+        cv = d.cvel[b]
+        r = d.xipos[b] - d.subtree_com[self._robot_roots]
+        w = cv[:, :3]
+        v = cv[:, 3:].copy()
+        v[:, 0] += w[:, 1] * r[:, 2] - w[:, 2] * r[:, 1]
+        v[:, 1] += w[:, 2] * r[:, 0] - w[:, 0] * r[:, 2]
+        v[:, 2] += w[:, 0] * r[:, 1] - w[:, 1] * r[:, 0]
+        s = np.einsum("ij,ij->i", v, v)
+        k = int(s.argmax())
+        return self._body_names[k], float(np.sqrt(s[k]))
+
+    def engine_warnings(self):
+        # data.warning counts since mj_resetData (reset); after BADQPOS / BADQVEL / BADQACC
+        # (a non-finite or huge value) MuJoCo has reset the state and counted it there.
+        counts = self.data.warning.number
+        if not counts.any():
+            return []
+        out = []
+        for i in np.flatnonzero(counts):
+            name = self._warning_names.get(int(i), f"warning {i}")
+            out.append((name, int(counts[i]), name in ("mjWARN_BADQPOS", "mjWARN_BADQVEL", "mjWARN_BADQACC")))
+        return out
 
     def _push_striker(self) -> None:
         # Striker.push along +x world at the striker's centre of mass. xfrc_applied persists over mj_step

@@ -324,6 +324,20 @@ class PybulletBackend(Backend):
         return Observation(t=self._n * self.scene.timestep, joint_q=q, joint_qd=qd, base_pos=pos, base_quat=quat, base_linvel=v,
                            gyro=gyro, ball_pos=bp, ball_vel=bv, ball_angvel=bw, foot_contact=self.foot_contacts())
 
+    def fastest_body(self):
+        # The velocity of each link's centre of mass (its inertial frame) and the base's; reads only.
+        p, c, rid = self._p, self._client, self.robot_id
+        names = [n for n, k in self._links.items() if k >= 0]
+        states = p.getLinkStates(rid, [self._links[n] for n in names], computeLinkVelocity=1, physicsClientId=c)
+        best, speed = next(n for n, k in self._links.items() if k < 0), float(np.linalg.norm(p.getBaseVelocity(rid, physicsClientId=c)[0]))
+        for n, st in zip(names, states):
+            v = float(np.linalg.norm(st[6]))
+            if not v <= speed:  # a larger speed, or NaN
+                best, speed = n, v
+                if not speed == speed:
+                    break
+        return best, speed
+
     def total_mass(self) -> float:
         """Robot mass as PyBullet holds it (base + links), for tests."""
         p, c = self._p, self._client

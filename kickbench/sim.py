@@ -14,11 +14,26 @@ from .backends.base import Backend, Observation, ResetState
 
 FALL_HEIGHT = 0.5  # trunk origin below this: fallen
 FALL_TILT = math.radians(45.0)  # trunk tilted more than this: fallen
-DIVERGED_SPEED = 100.0  # m/s or rad/s: the simulation has blown up
+# Physical bounds of every CPU trial (the MJX path is to adopt the same ones). A trial
+# whose state leaves them is a failed row (ok = false) whose error names what diverged and
+# the sim time; the checks only observe, so valid trials are unchanged.
+BALL_SPEED_MAX = 40.0  # m/s: nothing in this benchmark legitimately comes near it (the hardest
+#   kicks launch the ball below 10 m/s; a professional's shot is about 35 m/s). Also bounds the
+#   ball's spin surface speed |omega| r.
+BODY_SPEED_MAX = 20.0  # m/s, any robot body's centre of mass: the servos' no-load speed (3.87 rad/s)
+#   swings a 0.7 m leg at under 3 m/s per joint, a fall from the trunk's 1.35 m height reaches
+#   5 m/s; the fastest body of the paper_table1 kicks peaks at 2.1 m/s on all three CPU engines.
+#   20 m/s is 4x the fall and 10x the kicks, far below a blow-up (hundreds of m/s)
+JOINT_SPEED_MAX = 100.0  # rad/s: 25x the servos' no-load speed
+DIVERGED_SPEED = JOINT_SPEED_MAX  # the former name of the joint bound
 
 
 class SimulationDiverged(RuntimeError):
     pass
+
+
+class EngineWarning(RuntimeError):
+    """The engine reported a warning during the trial (MuJoCo's data.warning counters)."""
 
 
 def trunk_tilt(quat: np.ndarray) -> float:
@@ -31,13 +46,53 @@ def has_fallen(obs: Observation) -> bool:
     return bool(obs.base_pos[2] < FALL_HEIGHT or trunk_tilt(obs.base_quat) > FALL_TILT)
 
 
-def check_finite(obs: Observation) -> None:
-    for name in ("joint_q", "joint_qd", "base_pos", "base_linvel", "ball_pos", "ball_vel"):
+_STATE = ("joint_q", "joint_qd", "base_pos", "base_quat", "base_linvel", "gyro", "ball_pos", "ball_vel",
+          "ball_angvel")
+
+
+def check_finite(obs: Observation, fastest_body: tuple[str, float] | None = None,
+                 ball_radius: float | None = None) -> None:
+    """Raise SimulationDiverged when `obs` is not physical: a non-finite value, a joint
+    faster than JOINT_SPEED_MAX, the ball faster than BALL_SPEED_MAX (its spin surface
+    speed too, given `ball_radius`), or a robot body faster than BODY_SPEED_MAX
+    (`fastest_body`: the backend's (name, speed); the trunk's speed when None)."""
+    t = obs.t
+    for name in _STATE:
         v = getattr(obs, name)
         if not np.all(np.isfinite(v)):
-            raise SimulationDiverged(f"non-finite {name} at t={obs.t:.3f} s")
-    if np.abs(obs.joint_qd).max() > DIVERGED_SPEED or np.abs(obs.base_linvel).max() > DIVERGED_SPEED:
-        raise SimulationDiverged(f"exploding velocities at t={obs.t:.3f} s")
+            raise SimulationDiverged(f"non-finite {name} at t={t:.3f} s")
+    qd = np.abs(obs.joint_qd)
+    if qd.size and qd.max() > JOINT_SPEED_MAX:
+        from .core.robot import JOINT_NAMES
+        j = int(np.argmax(qd))
+        name = JOINT_NAMES[j] if len(qd) == len(JOINT_NAMES) else f"joint {j}"
+        raise SimulationDiverged(f"joint {name} at {qd[j]:.3g} rad/s > {JOINT_SPEED_MAX:g} rad/s at t={t:.3f} s")
+    ball = float(np.linalg.norm(obs.ball_vel))
+    if ball > BALL_SPEED_MAX:
+        raise SimulationDiverged(f"ball at {ball:.3g} m/s > {BALL_SPEED_MAX:g} m/s at t={t:.3f} s")
+    if ball_radius is not None:
+        spin = float(np.linalg.norm(obs.ball_angvel)) * ball_radius
+        if spin > BALL_SPEED_MAX:
+            raise SimulationDiverged(f"ball spin surface speed {spin:.3g} m/s > {BALL_SPEED_MAX:g} m/s at t={t:.3f} s")
+    name, speed = fastest_body if fastest_body is not None else ("trunk", float(np.linalg.norm(obs.base_linvel)))
+    if not math.isfinite(speed):
+        raise SimulationDiverged(f"non-finite velocity of body {name} at t={t:.3f} s")
+    if speed > BODY_SPEED_MAX:
+        raise SimulationDiverged(f"body {name} at {speed:.3g} m/s > {BODY_SPEED_MAX:g} m/s at t={t:.3f} s")
+
+
+def check_engine(backend: Backend, t_from: float) -> None:
+    """Raise when the engine warned during the control tick that began at `t_from`:
+    SimulationDiverged when it found (and, MuJoCo, reset) a non-finite state, else
+    EngineWarning. The warnings count from the backend's last reset."""
+    warned = backend.engine_warnings()
+    if not warned:
+        return
+    names = ", ".join(f"{name} x{n}" for name, n, _ in warned)
+    if any(bad for _, _, bad in warned):
+        raise SimulationDiverged(f"{backend.name} reset a non-finite state ({names}) in the control tick from "
+                                 f"t={t_from:.3f} s")
+    raise EngineWarning(f"{backend.name} warned ({names}) in the control tick from t={t_from:.3f} s")
 
 
 @dataclass
@@ -115,9 +170,12 @@ def simulate(backend: Backend, controller: Controller, plan: Plan, duration: flo
     rec = Recording() if record else None
     fell, fall_time, error = False, None, None
     obs = start = backend.observe()
+    radius = backend.scene.ball.radius if backend.scene is not None else None
     t_wall = time.perf_counter()
     try:
+        check_finite(obs, backend.fastest_body(), radius)
         for _ in range(n_ticks):
+            t_from = obs.t
             state, q_ref, info = controller.step(np, plan, state, Obs(obs.base_quat, obs.gyro))
             if rec is not None:
                 rec.append(obs, q_ref, info)
@@ -131,7 +189,8 @@ def simulate(backend: Backend, controller: Controller, plan: Plan, duration: flo
                 obs = backend.observe()
                 if on_sample is not None:
                     on_sample(obs)
-            check_finite(obs)
+            check_engine(backend, t_from)
+            check_finite(obs, backend.fastest_body(), radius)
             if not fell and has_fallen(obs):
                 fell, fall_time = True, obs.t
                 if stop_on_fall:
@@ -140,6 +199,8 @@ def simulate(backend: Backend, controller: Controller, plan: Plan, duration: flo
                 break
     except SimulationDiverged as e:
         error = f"diverged: {e}"
+    except EngineWarning as e:
+        error = f"engine warning: {e}"
     except Exception as e:  # an engine error is recorded, never crashes a run
         error = f"{type(e).__name__}: {e}"
     wall = time.perf_counter() - t_wall
