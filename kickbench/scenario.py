@@ -145,6 +145,28 @@ def in_range(lo: float, hi: float) -> Callable[[float], bool]:
     return lambda v: lo <= v <= hi
 
 
+CONTROL_PERIOD = 0.01  # s: core.controller.ControllerConfig.dt, the period the physics steps must divide
+TIMESTEP_MAX = 0.001  # s: the largest timestep shown to resolve the ball contact (reports/physics/physics.md:
+#   at 0.002 s MuJoCo's rebound of a 1 m drop spreads over 0.506-0.687 with the impact's step phase)
+
+
+def _divides_control_period(v: float) -> bool:
+    n = round(CONTROL_PERIOD / v)
+    return n >= 1 and abs(n * v - CONTROL_PERIOD) <= 1e-9 * CONTROL_PERIOD
+
+
+def _reject_non_finite(path: str, value: Any, key: str = "") -> None:
+    """tomllib reads inf and nan as floats: refuse them anywhere, naming the key."""
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ScenarioError(f"{path}: key '{key}' = {value!r}: expected a finite number (inf and nan are not allowed)")
+    if isinstance(value, dict):
+        for k, v in value.items():
+            _reject_non_finite(path, v, f"{key}.{k}" if key else str(k))
+    elif isinstance(value, list):
+        for i, v in enumerate(value):
+            _reject_non_finite(path, v, f"{key}[{i}]")
+
+
 # --- parsing --------------------------------------------------------------------
 def load(path: str | Path) -> Scenario:
     path = Path(path)
@@ -161,21 +183,30 @@ def parse(data: dict, path: str = "<scenario>") -> Scenario:
     from .backends.registry import _targets  # names only; engines are not imported
 
     root = _Table(path, "", data)
+    _reject_non_finite(path, data)
     head = root.sub("scenario")
     name = head.get("name", str, check=lambda s: bool(s.strip()), allowed="a non-empty string")
     description = head.get("description", str, "")
     known = sorted(_targets())
     backends = head.get("backends", list, ["mujoco"], allowed=f"a list of backend names from {known}")
+    if not backends:
+        head.fail("scenario.backends", backends, f"a non-empty list of backend names from {known}")
     for b in backends:
         if b not in known:
             head.fail("scenario.backends", b, f"one of {known}")
+        if backends.count(b) > 1:
+            head.fail("scenario.backends", backends, f"each backend once ({b!r} is named {backends.count(b)} times)")
     trials = head.get("trials", int, 1, check=lambda v: 1 <= v <= 100000, allowed="an integer from 1 to 100000")
     seed = head.get("seed", int, 0, check=lambda v: v >= 0, allowed="an integer >= 0")
     head.done()
 
     phys = root.sub("physics")
-    timestep = phys.get("timestep", float, 0.001, check=in_range(1e-4, 0.01),
-                        allowed="a timestep from 0.0001 to 0.01 s")
+    timestep = phys.get("timestep", float, 0.001,
+                        check=lambda v: 1e-4 <= v <= TIMESTEP_MAX and _divides_control_period(v),
+                        allowed=f"a timestep from 0.0001 to {TIMESTEP_MAX} s that divides the {CONTROL_PERIOD} s "
+                                "control period (0.01 / n: 0.001, 0.0005, 0.0004, 0.00025, 0.0002, ...); 0.002 s "
+                                "already makes the ball's restitution depend on the impact's step phase "
+                                "(reports/physics/physics.md)")
     phys.done()
 
     from .core.robot import ROBOT_NAMES  # the registry of robot variants (core/robot.py)
@@ -218,7 +249,7 @@ def parse(data: dict, path: str = "<scenario>") -> Scenario:
         root.fail("walk", raw_walks, "an array of tables [[walk]]")
     for i, w in enumerate(raw_walks):
         tw = _Table(path, f"walk[{i}]", w)
-        wname = tw.get("name", str)
+        wname = tw.get("name", str, check=lambda v: bool(v.strip()), allowed="a non-empty case name")
         vel = tw.vector("velocity", 3, (0.0, 0.0, 0.0), allowed="[vx m/s, vy m/s, yaw rate rad/s]")
         if abs(vel[0]) > 0.4 or abs(vel[1]) > 0.2 or abs(vel[2]) > 1.0:
             tw.fail(f"walk[{i}].velocity", list(vel), "|vx| <= 0.4 m/s, |vy| <= 0.2 m/s, |yaw rate| <= 1 rad/s")
@@ -232,6 +263,9 @@ def parse(data: dict, path: str = "<scenario>") -> Scenario:
     from . import kick_scenario  # kick approaches and placements (their own keys)
     kicks, placements, kick_gait = kick_scenario.parse_kicks(root, data, path, robot)
     root.done()
+    for i, k in enumerate(kicks):  # kick_scenario reads the name; an empty one is refused here
+        if not k.name.strip():
+            raise ScenarioError(f"{path}: key 'kick[{i}].name' = {k.name!r}: expected a non-empty case name")
     if not walks and not kicks:
         raise ScenarioError(f"{path}: the scenario has no [[walk]] and no [[kick]] entries: nothing to run")
     names = [w.name for w in walks] + [k.name for k in kicks]
