@@ -35,6 +35,14 @@ def cmd_run(args) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     backends = args.backend or list(sc.backends)
+    twice = sorted({b for b in backends if backends.count(b) > 1})
+    if twice:
+        print(f"error: --backend {twice[0]!r} is given {backends.count(twice[0])} times: name each backend once",
+              file=sys.stderr)
+        return 2
+    if args.out is not None and not args.out.strip():
+        print(f"error: --out {args.out!r}: expected a directory path (leave --out out to write nothing)", file=sys.stderr)
+        return 2
     for b in backends:
         try:
             info = backend_info(b)
@@ -57,7 +65,12 @@ def cmd_run(args) -> int:
         sc = dataclasses.replace(sc, kick_gait=dataclasses.replace(sc.kick_gait, timeout_s=args.timeout))
     trials = args.trials or sc.trials
     out = Path(args.out) if args.out else None
-    rows = run(sc, backends, trials, args.jobs, out, progress=not args.quiet)
+    from .results import ResultsError
+    try:
+        rows = run(sc, backends, trials, args.jobs, out, progress=not args.quiet, rerun=args.rerun)
+    except ResultsError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     print(tables.summary(sc, rows))
     if out is not None:
         print(f"\nrows: {out / 'trials.csv'}  run info: {out / 'run.json'}")
@@ -107,6 +120,9 @@ def main(argv: list[str] | None = None) -> int:
                    "a batched backend such as MJX always simulates that long)")
     r.add_argument("--jobs", type=int, default=default_jobs(), help="parallel processes (default: all cores)")
     r.add_argument("--out", help="directory for trials.csv and run.json (resumable)")
+    r.add_argument("--rerun", action="store_true",
+                   help="start over: delete --out's trials.csv and run.json (a resume refuses rows of another "
+                        "scenario content, kickbench version or engine version)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=cmd_run)
     sub.add_parser("backends", help="list backends, their state and engine version").set_defaults(func=cmd_backends)

@@ -15,6 +15,10 @@ from pathlib import Path
 NAN = float("nan")
 
 
+class ResultsError(ValueError):
+    """An --out directory that cannot be resumed into or appended to (one clear message, exit 2)."""
+
+
 @dataclass(frozen=True)
 class TrialRow:
     scenario: str
@@ -86,9 +90,82 @@ def _fmt(v) -> str:
     return str(v)
 
 
+def _check_header(path: Path, first: bytes) -> None:
+    expected = TrialRow.columns()
+    if first.endswith(b"\n"):
+        try:
+            header = next(csv.reader([first.decode("utf-8").rstrip("\r\n")]))
+        except (UnicodeDecodeError, csv.Error, StopIteration):
+            header = None
+    else:  # only a torn header: a prefix of ours is cut below, anything else is foreign
+        header = expected if ",".join(expected).encode().startswith(first.rstrip(b"\r")) else None
+    if header != expected:
+        shown = first[:80].decode("utf-8", "replace").rstrip("\r\n")
+        raise ResultsError(f"{path}: not a kickbench trials.csv of this version (header {shown!r}..., expected "
+                           f"'{','.join(expected[:4])},...' with {len(expected)} columns): refusing to append; "
+                           "use --rerun to start over or another --out")
+
+
+def check_csv(path: Path) -> None:
+    """Refuse (ResultsError) a trials.csv that is not one: a directory, unreadable, or
+    a foreign header. Reads only."""
+    try:
+        if path.is_dir():
+            raise ResultsError(f"{path}: is a directory, not a trials.csv")
+        if not path.exists() or path.stat().st_size == 0:
+            return
+        with open(path, "rb") as f:
+            first = f.readline(1 << 16)
+    except OSError as e:
+        raise ResultsError(f"{path}: cannot read: {e.strerror or e}") from None
+    _check_header(path, first)
+
+
+def prepare_csv(path: Path) -> int:
+    """Make `path` safe to append to: refuse a file whose header is not TrialRow's
+    columns (ResultsError), and cut a torn last line (no final newline: a trial killed
+    mid-write) back to the last complete line. Returns the bytes cut (0 when none)."""
+    try:
+        size = path.stat().st_size
+    except FileNotFoundError:
+        return 0
+    except OSError as e:
+        raise ResultsError(f"{path}: cannot read: {e.strerror or e}") from None
+    if path.is_dir():
+        raise ResultsError(f"{path}: is a directory, not a trials.csv")
+    if size == 0:
+        return 0
+    try:
+        with open(path, "rb") as f:
+            first = f.readline(1 << 16)
+            f.seek(-1, os.SEEK_END)
+            last = f.read(1)
+    except OSError as e:
+        raise ResultsError(f"{path}: cannot read: {e.strerror or e}") from None
+    _check_header(path, first)
+    if last == b"\n":
+        return 0
+    with open(path, "r+b") as f:  # torn last line: back to the end of the last complete one
+        keep, pos, chunk = 0, size, 1 << 16
+        while pos > 0:
+            start = max(0, pos - chunk)
+            f.seek(start)
+            i = f.read(pos - start).rfind(b"\n")
+            if i >= 0:
+                keep = start + i + 1
+                break
+            pos = start
+        f.truncate(keep)
+        f.flush()
+        os.fsync(f.fileno())
+    return size - keep
+
+
 def append_row(path: Path, row: TrialRow) -> None:
     """Append one row (header first if the file is new) and flush it to disk,
-    so an interrupted run loses no finished trial."""
+    so an interrupted run loses no finished trial. A torn last line is cut first
+    and a foreign header refused (prepare_csv)."""
+    prepare_csv(path)
     new = not path.exists() or path.stat().st_size == 0
     with open(path, "a", newline="") as f:
         w = csv.writer(f)
@@ -128,6 +205,90 @@ def read_rows(path: Path) -> list[TrialRow]:
     return rows
 
 
+# --- resume keyed on content -------------------------------------------------------
+# Fields of the parsed scenario that select cells or describe the file, never change a
+# row: where the file is, its free text, how many trials and which backends run (adding
+# trials or a backend to a run resumes it).
+RESUME_EXCLUDED = ("path", "description", "trials", "backends")
+
+
+def scenario_content(scenario: dict) -> dict:
+    """The parsed scenario (dataclasses.asdict, every default filled in) as canonical JSON
+    values, less RESUME_EXCLUDED: what a row's numbers depend on."""
+    plain = json.loads(json.dumps(scenario, default=_json_default))
+    return {k: v for k, v in plain.items() if k not in RESUME_EXCLUDED}
+
+
+def content_hash(scenario: dict) -> str:
+    import hashlib
+    text = json.dumps(scenario_content(scenario), sort_keys=True, separators=(",", ":"))
+    return "sha256:" + hashlib.sha256(text.encode()).hexdigest()
+
+
+def _flat(v, key: str = "") -> dict:
+    if isinstance(v, dict):
+        out = {}
+        for k, x in v.items():
+            out.update(_flat(x, f"{key}.{k}" if key else str(k)))
+        return out
+    if isinstance(v, list) and any(isinstance(x, (dict, list)) for x in v):
+        out = {f"{key}[len]": len(v)}
+        for i, x in enumerate(v):
+            out.update(_flat(x, f"{key}[{i}]"))
+        return out
+    return {key: v}
+
+
+def scenario_changes(old: dict, new: dict, limit: int = 6) -> list[str]:
+    """'key: old -> new' for the content keys that differ between two parsed scenarios."""
+    a, b = _flat(scenario_content(old)), _flat(scenario_content(new))
+    out = [f"{k}: {a.get(k, '(none)')!r} -> {b.get(k, '(none)')!r}" for k in sorted(set(a) | set(b))
+           if a.get(k, ...) != b.get(k, ...)]
+    return out[:limit] + ([f"... {len(out) - limit} more"] if len(out) > limit else [])
+
+
+def check_resume(out_dir: Path, scenario: dict, version: str, engines: dict[str, str]) -> int:
+    """Refuse (ResultsError) to resume into `out_dir` unless its rows are of this run:
+    run.json's content hash of the scenario, kickbench version and the engine versions of
+    the backends both runs use must match. Reads only; returns the rows found on disk."""
+    csv_path, meta_path = out_dir / "trials.csv", out_dir / "run.json"
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ResultsError(f"{out_dir}: --out is not a directory")
+    check_csv(csv_path)
+    try:
+        n = len(read_rows(csv_path))
+    except (UnicodeDecodeError, csv.Error, OSError) as e:
+        raise ResultsError(f"{csv_path}: cannot be read as a trials.csv ({e}); use --rerun to start over") from None
+    if n == 0:
+        return 0
+    hint = "use --rerun to start over (its trials.csv is deleted) or another --out"
+    try:
+        meta = json.loads(meta_path.read_text())
+    except FileNotFoundError:
+        raise ResultsError(f"{out_dir}: trials.csv has {n} rows but there is no run.json to tell which scenario "
+                           f"they are of; {hint}") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise ResultsError(f"{meta_path}: not readable JSON ({e}); {hint}") from None
+    if not isinstance(meta, dict) or "content_hash" not in meta:
+        raise ResultsError(f"{meta_path}: no content hash (written by an older kickbench): cannot tell whether its "
+                           f"{n} rows are of this scenario; {hint}")
+    changes = []
+    if meta["content_hash"] != content_hash(scenario):
+        old = meta.get("scenario")
+        changes += scenario_changes(old, scenario) if isinstance(old, dict) else []
+        changes = changes or [f"content hash {meta['content_hash']} -> {content_hash(scenario)}"]
+    if meta.get("kickbench_version") != version:
+        changes.append(f"kickbench version: {meta.get('kickbench_version')!r} -> {version!r}")
+    old_engines = meta.get("engines") if isinstance(meta.get("engines"), dict) else {}
+    for b in sorted(set(old_engines) & set(engines)):
+        if old_engines[b] != engines[b]:
+            changes.append(f"engine {b}: {old_engines[b]!r} -> {engines[b]!r}")
+    if changes:
+        raise ResultsError(f"{out_dir}: its {n} rows are of another run, refusing to resume into them; what changed: "
+                           f"{'; '.join(changes)}; {hint}")
+    return n
+
+
 def git_commit(root: Path | None = None) -> str:
     """HEAD of the checkout (with -dirty for uncommitted changes to tracked files). A copy
     without .git (e.g. the tree sent to a GPU machine) takes KICKBENCH_COMMIT from the caller."""
@@ -142,6 +303,21 @@ def git_commit(root: Path | None = None) -> str:
                                capture_output=True, text=True, timeout=5).stdout.strip()
         return commit + ("-dirty" if dirty else "")
     except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def kickbench_version() -> str:
+    """The version of this kickbench: pyproject.toml of the checkout, else the installed package's."""
+    import tomllib
+    pyproject = Path(__file__).resolve().parents[1] / "pyproject.toml"
+    try:
+        return str(tomllib.loads(pyproject.read_text())["project"]["version"])
+    except (OSError, KeyError, tomllib.TOMLDecodeError):
+        pass
+    try:
+        from importlib.metadata import version
+        return version("kickbench")
+    except Exception:  # noqa: BLE001 - not installed
         return "unknown"
 
 

@@ -8,7 +8,8 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
-from .results import TrialRow, append_row, git_commit, host_info, read_rows, write_run_json
+from .results import (TrialRow, append_row, check_resume, content_hash, git_commit, host_info, kickbench_version,
+                      prepare_csv, read_rows, write_run_json)
 from .scenario import Scenario
 
 
@@ -115,24 +116,36 @@ def engine_fidelity(backends: list[str]) -> dict[str, dict[str, str]]:
 
 
 def run(sc: Scenario, backends: list[str], trials: int, jobs: int, out_dir: Path | None,
-        progress: bool = True) -> list[TrialRow]:
+        progress: bool = True, rerun: bool = False) -> list[TrialRow]:
     """Run the matrix. With `out_dir`, rows already in trials.csv are skipped
-    (resume) and every new row is appended the moment its trial ends."""
+    (resume) and every new row is appended the moment its trial ends. A trials.csv
+    of another run (results.check_resume: scenario content, kickbench and engine
+    versions) raises results.ResultsError before anything is written, unless `rerun`
+    (its trials.csv and run.json are deleted: start over)."""
     from tqdm import tqdm
 
     cells = cells_for(sc, backends, trials)
     done: dict[tuple, TrialRow] = {}
     csv_path = None
+    engines = engine_versions(backends)
+    scenario = asdict(sc)
     if out_dir is not None:
-        out_dir.mkdir(parents=True, exist_ok=True)
         csv_path = out_dir / "trials.csv"
+        if rerun:
+            for p in (csv_path, out_dir / "run.json"):
+                if p.is_file():
+                    p.unlink()
+        check_resume(out_dir, scenario, kickbench_version(), engines)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        prepare_csv(csv_path)  # a torn last line cut before reading and appending
         for r in read_rows(csv_path):
             if r.scenario == sc.name:
                 done[r.key()] = r
     todo = [c for c in cells if c.key() not in done]
     started = time.time()
-    meta = dict(scenario=asdict(sc), backends=backends, trials=trials, jobs=jobs, commit=git_commit(),
-                engines=engine_versions(backends), fidelity=engine_fidelity(backends), host=host_info(),
+    meta = dict(scenario=scenario, content_hash=content_hash(scenario), kickbench_version=kickbench_version(),
+                backends=backends, trials=trials, jobs=jobs, commit=git_commit(),
+                engines=engines, fidelity=engine_fidelity(backends), host=host_info(),
                 started=started, cells=len(cells),
                 resumed=len(cells) - len(todo))
     if out_dir is not None:
@@ -172,9 +185,10 @@ def run(sc: Scenario, backends: list[str], trials: int, jobs: int, out_dir: Path
                     finish(f.result())
     finally:
         bar.close()
-        if out_dir is not None:
-            write_run_json(out_dir / "run.json", dict(meta, status="complete" if len(rows) == len(cells) else "interrupted",
-                                                      wall_time_s=time.time() - started, rows=len(rows)))
+        if out_dir is not None:  # the status counts the rows on disk
+            on_disk = {r.key() for r in read_rows(csv_path)} & {c.key() for c in cells}
+            write_run_json(out_dir / "run.json", dict(meta, status="complete" if len(on_disk) == len(cells) else "interrupted",
+                                                      wall_time_s=time.time() - started, rows=len(on_disk)))
     return [rows[c.key()] for c in cells if c.key() in rows]
 
 
