@@ -255,9 +255,9 @@ def parse(data: dict, path: str = "<scenario>") -> Scenario:
             tw.fail(f"walk[{i}].velocity", list(vel), "|vx| <= 0.4 m/s, |vy| <= 0.2 m/s, |yaw rate| <= 1 rad/s")
         duration = tw.get("duration_s", float, None, check=in_range(0.5, 600.0), allowed="a duration from 0.5 to 600 s")
         steps = tw.get("steps", int, None, check=in_range(1, 2000), allowed="a step count from 1 to 2000")
+        tw.done()  # a misspelt key is named as unknown before the duration / steps check blames it
         if (duration is None) == (steps is None):
             tw.fail(f"walk[{i}]", w, "exactly one of 'duration_s' or 'steps'")
-        tw.done()
         walks.append(Walk(wname, vel, duration, steps))
 
     from . import kick_scenario  # kick approaches and placements (their own keys)

@@ -212,6 +212,7 @@ def test_non_finite_numbers_anywhere_are_refused(tmp_path, edit, key):
     (('name = "stand"', 'name = ""'), ("walk[0].name", "''", "a non-empty case name")),
     (('name = "stand"', 'name = "  "'), ("walk[0].name", "a non-empty case name")),
     (('name = "mi"', 'name = ""'), ("kick[0].name", "''", "a non-empty case name")),
+    (("duration_s = 0.6", "duration = 0.6"), ("unknown key 'walk[0].duration'", "duration_s")),  # misspelt
 ])
 def test_meaningless_input_is_refused(tmp_path, edit, needles):
     text = SCENARIO.replace(*edit, 1)
