@@ -5,9 +5,11 @@ nothing is run or written when a scenario is invalid.
 """
 from __future__ import annotations
 
+import math
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from .kick_scenario import KickApproach, KickGait, Placements, parse_kicks
 from .toml_table import ScenarioError, _Table, in_range  # noqa: F401  (ScenarioError: kickbench.scenario.ScenarioError)
