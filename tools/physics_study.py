@@ -82,14 +82,18 @@ def kick_cost(timestep: float, trials: int = 4) -> dict:
     run_kick(b, sc, sc.kicks[0], 0, 0, trial_seed(sc, names.index(sc.kicks[0].name), 0, 0), controller=ctrl)  # warm-up
     timed = b._mj = _TimedMujoco(b._mj)
     sim = wall = 0.0
+    failed = []
     for kick in sc.kicks:
         for t in range(trials):
             t0 = time.perf_counter()
             row = run_kick(b, sc, kick, 0, t, trial_seed(sc, names.index(kick.name), 0, t), controller=ctrl)
             wall += time.perf_counter() - t0
             sim += row.sim_time_s
+            if not row.ok:
+                failed.append(row.error)
     b._mj = timed._mj
-    return dict(rtf=sim / wall, physics_share=timed.seconds / wall)
+    return dict(rtf=sim / wall, physics_share=timed.seconds / wall, trials=trials * len(sc.kicks),
+                failed=len(failed), first_error=failed[0] if failed else "")
 
 
 def main():
@@ -122,8 +126,13 @@ def main():
     lines += [f"| {c['timestep']} | {c['e_1m'][0]:.3f}-{c['e_1m'][1]:.3f} | {c['e_015m'][0]:.3f}-{c['e_015m'][1]:.3f} |"
               for c in choice]
     lines += ["", "MuJoCo kick trials (paper_table1, 4 trials per case, one core, same process):", ""]
-    lines += [f"- timestep {dt} s: {v['rtf']:.1f} x real time; {100 * v['physics_share']:.0f} % of the wall time inside "
-              f"mj_step (physics alone would run at {v['rtf'] / v['physics_share']:.1f} x)" for dt, v in cost.items()]
+    for dt, v in cost.items():
+        if v["failed"]:  # a cost of trials that did not run is no cost
+            lines.append(f"- timestep {dt} s: {v['failed']} of {v['trials']} trials failed ({v['first_error']}); "
+                         "no cost to report")
+        else:
+            lines.append(f"- timestep {dt} s: {v['rtf']:.1f} x real time; {100 * v['physics_share']:.0f} % of the wall "
+                         f"time inside mj_step (physics alone would run at {v['rtf'] / v['physics_share']:.1f} x)")
     text = "\n".join(lines) + "\n"
     print(text)
     out = Path(args.out)
