@@ -156,6 +156,46 @@ def joint_torque(xp, q_ref, q, qd, servo: ServoParams, qd_ref=None, tau_ff=None)
     return xp.matmul(A.T, tau_a)
 
 
+@dataclass(frozen=True)
+class _HoldConstants:
+    A: np.ndarray | None
+    AT: np.ndarray | None
+    ref_map: np.ndarray | None
+    ref_offset: np.ndarray | None
+    ff_map: np.ndarray | None
+    kp: np.ndarray
+    kd: np.ndarray
+    kb: np.ndarray  # stall / no_load: the back-EMF torque per unit speed (0 for a rigid linkage)
+    kd_eff: np.ndarray
+    hi: np.ndarray
+    lo: np.ndarray
+
+
+_HOLD_CACHE: dict[int, tuple[ServoParams, _HoldConstants]] = {}
+
+
+def _hold_constants(servo: ServoParams) -> _HoldConstants:
+    """ServoHold's reference-independent arrays, once per ServoParams object (a control
+    tick would otherwise rebuild them). Keyed by identity; the entry keeps the object
+    alive so that its id cannot be reused."""
+    hit = _HOLD_CACHE.get(id(servo))
+    if hit is not None and hit[0] is servo:
+        return hit[1]
+    kp, kd, stall, no_load = (np.asarray(v, float) for v in servo.as_tuple())
+    A, ref_map, ref_offset = servo.map_tuple()
+    with np.errstate(invalid="ignore", divide="ignore"):
+        kb = np.where(np.isfinite(no_load) & np.isfinite(stall), stall / no_load, 0.0)
+    if A is not None:
+        A = np.ascontiguousarray(A, float)
+    c = _HoldConstants(A=A, AT=None if A is None else np.ascontiguousarray(A.T), ref_map=ref_map, ref_offset=ref_offset,
+                       ff_map=None if A is None else _feedforward_map(A), kp=kp, kd=kd, kb=kb, kd_eff=kd - kb,
+                       hi=stall, lo=-stall)
+    if len(_HOLD_CACHE) > 32:
+        _HOLD_CACHE.clear()
+    _HOLD_CACHE[id(servo)] = (servo, c)
+    return c
+
+
 class ServoHold:
     """The servo holding one reference (q_ref, and the optional qd_ref / tau_ff) for
     many physics steps: `joint_torque` with everything that does not depend on the
@@ -166,22 +206,19 @@ class ServoHold:
     with b = stall qd / no_load, the back-EMF term of `torque_limits`' line."""
 
     def __init__(self, servo: ServoParams, q_ref, qd_ref=None, tau_ff=None):
-        kp, kd, stall, no_load = (np.asarray(v, float) for v in servo.as_tuple())
-        A, ref_map, ref_offset = servo.map_tuple()
-        self.A = None if A is None else np.ascontiguousarray(A, float)
-        self.AT = None if A is None else np.ascontiguousarray(np.asarray(A, float).T)
-        th_ref = np.asarray(q_ref, float) if A is None else ref_map @ np.asarray(q_ref, float) + ref_offset
-        target = kp * th_ref
+        c = _hold_constants(servo)
+        self.A, self.AT, self.kp, self.kd_eff, self.kb, self.hi, self.lo = (
+            c.A, c.AT, c.kp, c.kd_eff, c.kb, c.hi, c.lo)
+        q_ref = np.asarray(q_ref, float)
+        target = c.kp * (q_ref if c.A is None else c.ref_map @ q_ref + c.ref_offset)
         if qd_ref is not None:
-            target = target + kd * (np.asarray(qd_ref, float) if A is None else ref_map @ np.asarray(qd_ref, float))
+            qd_ref = np.asarray(qd_ref, float)
+            target = target + c.kd * (qd_ref if c.A is None else c.ref_map @ qd_ref)
         if tau_ff is not None:
             ff = np.asarray(tau_ff, float)
-            target = target + (ff if A is None else _feedforward_map(np.asarray(A)) @ ff)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            self.kb = np.where(np.isfinite(no_load) & np.isfinite(stall), stall / no_load, 0.0)
-        self.target, self.kp, self.kd_eff = target, kp, kd - self.kb
-        self.hi, self.lo = stall, -stall
-        self._v, self._b = np.empty(len(kp)), np.empty(len(kp))
+            target = target + (ff if c.A is None else c.ff_map @ ff)
+        self.target = target
+        self._v, self._b = np.empty(len(c.kp)), np.empty(len(c.kp))
 
     def torque(self, q, qd) -> np.ndarray:
         """Joint torques at the measured joint state (q, qd); a new array."""

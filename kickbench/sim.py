@@ -57,10 +57,10 @@ def check_finite(obs: Observation, fastest_body: tuple[str, float] | None = None
     speed too, given `ball_radius`), or a robot body faster than BODY_SPEED_MAX
     (`fastest_body`: the backend's (name, speed); the trunk's speed when None)."""
     t = obs.t
-    for name in _STATE:
-        v = getattr(obs, name)
-        if not np.all(np.isfinite(v)):
-            raise SimulationDiverged(f"non-finite {name} at t={t:.3f} s")
+    if not np.isfinite(np.concatenate([np.ravel(getattr(obs, name)) for name in _STATE])).all():
+        for name in _STATE:  # name the first non-finite field (only on the failure path)
+            if not np.all(np.isfinite(getattr(obs, name))):
+                raise SimulationDiverged(f"non-finite {name} at t={t:.3f} s")
     qd = np.abs(obs.joint_qd)
     if qd.size and qd.max() > JOINT_SPEED_MAX:
         from .core.robot import JOINT_NAMES
