@@ -13,6 +13,7 @@
 # `timeout` (KB_T_<STAGE> seconds) so that a call to the device ends inside its
 # 10-minute limit, and none outlasts KB_DEADLINE s from the script's start; a stage cut by its timeout says so in its log. With the 1 ms
 # physics step a 20 s kick trial is 20,000 physics steps (twice the 2 ms step's).
+# KB_TABLE1_TRIALS=N: trials per case of the table1 stage (default 1024).
 # KB_RAW_STEPS=N: raw mjx.step runs of N steps in the kick benchmark (default: a
 # trial's 20,000); 10,000 (the 2 ms runs' length) saves about a minute of device time.
 set -uo pipefail
@@ -51,7 +52,7 @@ for what in "${@:-all}"; do
   fi
   if [[ $what == table1 ]]; then
     stage table1 "${KB_T_TABLE1:-540}" bash -c "set -o pipefail; cd /tmp && python3 -m kickbench.cli run '$repo/scenarios/paper_table1.toml' \
-      --backend mjx --trials 1024 --timeout 16 --out '$OUT/paper_table1_mjx' --quiet 2>&1 | tee '$OUT/paper_table1_mjx.txt'"
+      --backend mjx --trials ${KB_TABLE1_TRIALS:-1024} --timeout 16 --out '$OUT/paper_table1_mjx' --quiet 2>&1 | tee '$OUT/paper_table1_mjx.txt'"
   fi
   if [[ $what == feet ]]; then
     stage feet "${KB_T_FEET:-300}" bash -c "set -o pipefail; python3 tools/bench_mjx.py --kicks scenarios/placement_mjx.toml \
