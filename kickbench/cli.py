@@ -25,6 +25,19 @@ def _resolve(path: str) -> Path:
     return SCENARIO_DIR / f"{path}.toml"
 
 
+EXIT_OK, EXIT_TRIAL_FAILED, EXIT_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+
+def resume_command(argv: list[str]) -> str:
+    """The command line that resumes an interrupted run: the same arguments less --rerun
+    (which would start over)."""
+    import os
+    import shlex
+    prog = os.path.basename(sys.argv[0]) if sys.argv and sys.argv[0] else ""
+    head = ["kickbench"] if prog == "kickbench" else [sys.executable, "-m", "kickbench.cli"]
+    return shlex.join(head + [a for a in argv if a != "--rerun"])
+
+
 def cmd_run(args) -> int:
     from .backends.registry import BackendUnavailable, backend_info
     from .runner import run
@@ -66,11 +79,20 @@ def cmd_run(args) -> int:
     trials = args.trials or sc.trials
     out = Path(args.out) if args.out else None
     from .results import ResultsError
+    from .runner import RunInterrupted
     try:
         rows = run(sc, backends, trials, args.jobs, out, progress=not args.quiet, rerun=args.rerun)
     except ResultsError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    except RunInterrupted as e:
+        if out is None:
+            print(f"interrupted ({e.signame}): {e.done} of {e.total} trials finished, nothing saved (no --out); "
+                  f"run again with --out DIR to make a run resumable", file=sys.stderr)
+        else:
+            print(f"interrupted ({e.signame}): {e.done} of {e.total} trials on disk in {out / 'trials.csv'}; "
+                  f"resume with: {resume_command(args.argv)}", file=sys.stderr)
+        return EXIT_INTERRUPTED
     print(tables.summary(sc, rows))
     if out is not None:
         print(f"\nrows: {out / 'trials.csv'}  run info: {out / 'run.json'}")
@@ -130,14 +152,20 @@ def main(argv: list[str] | None = None) -> int:
     rep = sub.add_parser("report", help="write DIR/report.md and plots from DIR/trials.csv")
     rep.add_argument("dir")
     rep.set_defaults(func=cmd_report)
+    argv = list(sys.argv[1:] if argv is None else argv)
     args = ap.parse_args(argv)
+    args.argv = argv
     if getattr(args, "trials", None) is not None and args.trials < 1:
         ap.error("--trials must be >= 1")
     if getattr(args, "timeout", None) is not None and not 2.0 <= args.timeout <= 300.0:
         ap.error("--timeout must be from 2 to 300 s")
     if getattr(args, "jobs", 1) < 1:
         ap.error("--jobs must be >= 1")
-    return args.func(args)
+    try:
+        return args.func(args)
+    except KeyboardInterrupt:  # Ctrl-C before a run started (loading, engine look-ups): nothing was written
+        print("interrupted (SIGINT) before any trial ran", file=sys.stderr)
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

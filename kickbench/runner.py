@@ -3,8 +3,11 @@ parallel processes, one row appended per finished trial, resumable."""
 from __future__ import annotations
 
 import os
+import signal
+import threading
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Iterator
@@ -99,9 +102,194 @@ def run_batched(be, sc: Scenario, cells: list[Cell], stamp: dict | None = None) 
     return run_kick_cells(be, sc, cells, stamp)
 
 
+# --- the process pool: a bounded window, clean stops, dead workers -----------------
+WINDOW_PER_JOB = 4  # cells in flight per worker process: memory stays flat however many trials
+
+
+class RunInterrupted(Exception):
+    """SIGINT or SIGTERM stopped the run; every finished row is kept (run.json: "interrupted")."""
+
+    def __init__(self, done: int, total: int, signame: str):
+        super().__init__(f"{signame}: {done} of {total} trials done")
+        self.done, self.total, self.signame = done, total, signame
+
+
+class _Stop:
+    """SIGINT / SIGTERM while a run is in progress. The first one asks the run to stop:
+    nothing more is started, running trials finish. A second one kills the workers
+    (or, in-process, raises KeyboardInterrupt into the running trial)."""
+
+    def __init__(self):
+        self.signame = ""
+        self.count = 0
+        self.on_second = None  # set by the pool loop: kill its workers
+        self.on_first = None  # set by the pool loop: tell the workers to start nothing
+        self._old = {}
+
+    @property
+    def requested(self) -> bool:
+        return self.count > 0
+
+    def _handle(self, signum, frame):
+        self.count += 1
+        if self.count == 1:
+            self.signame = signal.Signals(signum).name
+            if self.on_first is not None:
+                self.on_first()
+            return
+        if self.on_second is not None:
+            self.on_second()
+        else:
+            raise KeyboardInterrupt
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            for s in (signal.SIGINT, signal.SIGTERM):
+                self._old[s] = signal.signal(s, self._handle)
+        return self
+
+    def __exit__(self, *exc):
+        for s, h in self._old.items():
+            signal.signal(s, h)
+        return False
+
+
+_SHARED = None  # in a worker: (slot, pids, cells, stop) shared with the run process
+
+
+def _init_worker(counter, pids, cells, stop):
+    """A worker ignores SIGINT (a terminal's Ctrl-C reaches the whole process group: the
+    run process decides) and claims a slot where it records the cell it runs, so the run
+    can tell which trial a dead worker was running."""
+    global _SHARED
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    with counter.get_lock():
+        slot = counter.value
+        counter.value += 1
+    if slot < len(pids):
+        pids[slot] = os.getpid()
+    _SHARED = (slot, pids, cells, stop)
+
+
 def _worker(args):
-    sc, cell, stamp = args
-    return run_cell(sc, cell, stamp)
+    sc, cell, stamp, index = args
+    shared = _SHARED
+    if shared is not None and shared[3].value:
+        return None  # the run is stopping: start nothing
+    if shared is not None and shared[0] < len(shared[2]):
+        shared[2][shared[0]] = index
+    try:
+        return run_cell(sc, cell, stamp)
+    finally:
+        if shared is not None and shared[0] < len(shared[2]):
+            shared[2][shared[0]] = -1
+
+
+def _death(code: int | None) -> str:
+    if code is not None and code < 0:
+        try:
+            name = signal.Signals(-code).name
+        except ValueError:
+            name = f"signal {-code}"
+        hint = " (e.g. the out-of-memory killer)" if -code == signal.SIGKILL else ""
+        return f"killed by {name}{hint}"
+    return f"exit code {code}"
+
+
+def _worker_died_row(sc: Scenario, cell: Cell, stamp: dict | None, pid: int, code: int | None) -> TrialRow:
+    from .results import NAN
+    names = [w.name for w in sc.walks] + [k.name for k in sc.kicks]
+    approach = "walk" if any(w.name == cell.case for w in sc.walks) else \
+        next(k.approach for k in sc.kicks if k.name == cell.case)
+    return TrialRow(scenario=sc.name, backend=cell.backend, case=cell.case, approach=approach,
+                    placement=cell.placement, trial=cell.trial,
+                    seed=trial_seed(sc, names.index(cell.case), cell.placement, cell.trial), ok=False,
+                    error=f"WorkerDied: worker process {pid} died ({_death(code)}) while running this trial; "
+                          "the pool was restarted and the run went on",
+                    fell=False, fall_time_s=NAN, sim_time_s=0.0, wall_time_s=NAN, real_time_factor=NAN,
+                    walked_s=0.0, distance_travelled_m=NAN,
+                    engine_version=(stamp or {}).get("engines", {}).get(cell.backend, ""),
+                    commit=(stamp or {}).get("commit", ""))
+
+
+def _run_pool(sc: Scenario, todo: list[Cell], jobs: int, stamp: dict, finish, stop: _Stop) -> None:
+    """Run `todo` on `jobs` worker processes, at most WINDOW_PER_JOB x jobs cells in
+    flight. A stop request (stop.requested) starts nothing more and waits for the
+    running trials; a second one kills the workers. A worker that dies (SIGKILL, OOM)
+    breaks the pool: the trial it ran becomes a failed row (WorkerDied), the pool is
+    rebuilt and the other cells run again."""
+    import multiprocessing as mp
+    queue = list(enumerate(todo))[::-1]  # popped from the end: todo's order
+    window = WINDOW_PER_JOB * jobs
+    while queue and not stop.requested:
+        counter = mp.Value("i", 0)
+        pids, cells, flag = mp.RawArray("q", jobs), mp.RawArray("q", [-1] * jobs), mp.RawValue("b", 0)
+        pool = ProcessPoolExecutor(max_workers=jobs, initializer=_init_worker, initargs=(counter, pids, cells, flag))
+        pending: dict = {}
+
+        def kill_workers(pool=pool):
+            for p in list((pool._processes or {}).values()):
+                p.kill()
+
+        stop.on_first = lambda flag=flag: setattr(flag, "value", 1)
+        stop.on_second = kill_workers
+        broken = False
+        try:
+            while (queue or pending) and not broken:
+                while queue and len(pending) < window and not stop.requested:
+                    i, c = queue.pop()
+                    pending[pool.submit(_worker, (sc, c, stamp, i))] = (i, c)
+                if stop.requested and not pending:
+                    break
+                # (on a stop the cells not started come back at once as None: the workers see the
+                # stop flag. Futures are never cancelled: a cancelled one breaks 3.11's
+                # terminate_broken when a worker is killed afterwards.)
+                done, _ = wait(list(pending), timeout=0.2, return_when=FIRST_COMPLETED)
+                for f in done:
+                    i, c = pending.pop(f)
+                    if f.cancelled():
+                        continue
+                    exc = f.exception()
+                    if isinstance(exc, BrokenProcessPool):
+                        broken = True
+                        pending[f] = (i, c)  # settled below, with the rest of the broken pool
+                        continue
+                    if exc is not None:
+                        raise exc
+                    row = f.result()
+                    if row is not None:
+                        finish(row)
+                    elif not stop.requested:
+                        queue.append((i, c))
+            if broken:
+                procs = dict(pool._processes or {})
+                running = {pids[s]: cells[s] for s in range(jobs) if cells[s] >= 0}
+                pool.shutdown(wait=True)  # the broken pool's workers are joined
+                for f, (i, c) in list(pending.items()):  # finished before the pool broke
+                    if f.done() and not f.cancelled() and f.exception() is None:
+                        del pending[f]
+                        if f.result() is not None:
+                            finish(f.result())
+                time.sleep(0.1)  # a SIGTERM to the whole process group reaches this process too
+                dead = {pid: p.exitcode for pid, p in procs.items() if p.exitcode not in (0, None, -signal.SIGTERM)}
+                if not dead:  # no death to tell apart from the pool's own SIGTERMs: every running trial
+                    dead = {pid: procs[pid].exitcode if pid in procs else None for pid in running}
+                failed = set()
+                if not stop.requested:
+                    for pid, code in dead.items():
+                        if pid in running:
+                            finish(_worker_died_row(sc, todo[running[pid]], stamp, pid, code))
+                            failed.add(running[pid])
+                rest = sorted({i for i, _ in pending.values()} - failed)
+                queue += [(i, todo[i]) for i in rest[::-1]]
+                queue.sort(key=lambda ic: -ic[0])
+                pending.clear()
+        finally:
+            stop.on_first = stop.on_second = None
+            flag.value = 1  # whatever is still queued (an exception above) starts nothing
+            if pending and stop.count > 1:
+                kill_workers()
+            pool.shutdown(wait=True)
 
 
 def engine_versions(backends: list[str]) -> dict[str, str]:
@@ -170,7 +358,9 @@ def run(sc: Scenario, backends: list[str], trials: int, jobs: int, out_dir: Path
     batched = [c for c in todo if batching[c.backend]]
     todo = [c for c in todo if not batching[c.backend]]
     jobs = max(1, min(jobs, len(todo))) if todo else 1
+    stop = _Stop()
     try:
+        stop.__enter__()
         for name in sorted({c.backend for c in batched}):
             be = _backend(name, sc)
             if out_dir is not None and hasattr(be, "settings"):  # e.g. MJX's speed settings, for the report
@@ -178,20 +368,29 @@ def run(sc: Scenario, backends: list[str], trials: int, jobs: int, out_dir: Path
                 write_run_json(out_dir / "run.json", dict(meta, status="running"))
             for row in run_batched(be, sc, [c for c in batched if c.backend == name], stamp):
                 finish(row)
+                if stop.requested:
+                    break
+            if stop.requested:
+                break
         if todo and jobs == 1:
             for c in todo:
+                if stop.requested:
+                    break
                 finish(run_cell(sc, c, stamp))
-        elif todo:
-            with ProcessPoolExecutor(max_workers=jobs) as pool:
-                futures = [pool.submit(_worker, (sc, c, stamp)) for c in todo]
-                for f in as_completed(futures):
-                    finish(f.result())
+        elif todo and not stop.requested:
+            _run_pool(sc, todo, jobs, stamp, finish, stop)
+    except KeyboardInterrupt:  # a second signal in-process, or Ctrl-C before the handlers were in place
+        stop.count = max(stop.count, 1)
+        stop.signame = stop.signame or "SIGINT"
     finally:
+        stop.__exit__()
         bar.close()
         if out_dir is not None:  # the status counts the rows on disk
             on_disk = {r.key() for r in read_rows(csv_path)} & {c.key() for c in cells}
             write_run_json(out_dir / "run.json", dict(meta, status="complete" if len(on_disk) == len(cells) else "interrupted",
                                                       wall_time_s=time.time() - started, rows=len(on_disk)))
+    if stop.requested and len({c.key() for c in cells} & set(rows)) < len(cells):
+        raise RunInterrupted(len({c.key() for c in cells} & set(rows)), len(cells), stop.signame)
     return [rows[c.key()] for c in cells if c.key() in rows]
 
 
