@@ -116,6 +116,13 @@ def check_csv(path: Path) -> None:
             return
         with open(path, "rb") as f:
             first = f.readline(1 << 16)
+            f.seek(0)
+            offset = 0
+            while chunk := f.read(1 << 20):  # a NUL byte is never in a text CSV
+                if (i := chunk.find(b"\x00")) >= 0:
+                    raise ResultsError(f"{path}: binary data (a NUL byte at offset {offset + i}), not a trials.csv; "
+                                       "use --rerun to start over or another --out")
+                offset += len(chunk)
     except OSError as e:
         raise ResultsError(f"{path}: cannot read: {e.strerror or e}") from None
     _check_header(path, first)
@@ -245,6 +252,20 @@ def scenario_changes(old: dict, new: dict, limit: int = 6) -> list[str]:
     out = [f"{k}: {a.get(k, '(none)')!r} -> {b.get(k, '(none)')!r}" for k in sorted(set(a) | set(b))
            if a.get(k, ...) != b.get(k, ...)]
     return out[:limit] + ([f"... {len(out) - limit} more"] if len(out) > limit else [])
+
+
+def check_out_dir(out_dir: Path) -> None:
+    """Refuse (ResultsError) an --out that cannot be a results directory: a file, or a
+    path under a file (its parent cannot be created). Reads only."""
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ResultsError(f"{out_dir}: --out is not a directory")
+    for parent in out_dir.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise ResultsError(f"{out_dir}: --out cannot be created: {parent} is a file, not a directory")
+            if not out_dir.exists() and not os.access(parent, os.W_OK | os.X_OK):
+                raise ResultsError(f"{out_dir}: --out cannot be created: {parent} is not writable")
+            break
 
 
 def check_resume(out_dir: Path, scenario: dict, version: str, engines: dict[str, str]) -> int:

@@ -12,7 +12,7 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Iterator
 
-from .results import (TrialRow, append_row, check_resume, content_hash, git_commit, host_info, kickbench_version,
+from .results import (ResultsError, TrialRow, append_row, check_out_dir, check_resume, content_hash, git_commit, host_info, kickbench_version,
                       prepare_csv, read_rows, write_run_json)
 from .scenario import Scenario
 from .seeds import trial_seed  # also kickbench.runner.trial_seed, the path tests and tools use
@@ -322,12 +322,21 @@ def run(sc: Scenario, backends: list[str], trials: int, jobs: int, out_dir: Path
     scenario = asdict(sc)
     if out_dir is not None:
         csv_path = out_dir / "trials.csv"
+        check_out_dir(out_dir)
         if rerun:
             for p in (csv_path, out_dir / "run.json"):
                 if p.is_file():
-                    p.unlink()
+                    try:
+                        p.unlink()
+                    except OSError as e:
+                        raise ResultsError(f"{p}: --rerun cannot delete it: {e.strerror or e}") from None
         check_resume(out_dir, scenario, kickbench_version(), engines)
-        out_dir.mkdir(parents=True, exist_ok=True)
+        try:
+            out_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise ResultsError(f"{out_dir}: --out cannot be created: {e.strerror or e}") from None
+        if not os.access(out_dir, os.W_OK | os.X_OK):
+            raise ResultsError(f"{out_dir}: --out is not writable")
         prepare_csv(csv_path)  # a torn last line cut before reading and appending
         for r in read_rows(csv_path):
             if r.scenario == sc.name:
@@ -340,7 +349,10 @@ def run(sc: Scenario, backends: list[str], trials: int, jobs: int, out_dir: Path
                 started=started, cells=len(cells),
                 resumed=len(cells) - len(todo))
     if out_dir is not None:
-        write_run_json(out_dir / "run.json", dict(meta, status="running"))
+        try:
+            write_run_json(out_dir / "run.json", dict(meta, status="running"))
+        except OSError as e:
+            raise ResultsError(f"{out_dir / 'run.json'}: cannot be written: {e.strerror or e}") from None
     stamp = dict(engines=meta["engines"], commit=meta["commit"])
     rows = dict(done)
     bar = tqdm(total=len(cells), initial=len(cells) - len(todo), unit="trial", disable=not progress,

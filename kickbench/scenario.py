@@ -87,12 +87,42 @@ def _reject_non_finite(path: str, value: Any, key: str = "") -> None:
 
 
 # --- parsing --------------------------------------------------------------------
+SCENARIO_MAX_BYTES = 1 << 20  # a scenario is a page of TOML; anything larger is not one
+
+
 def load(path: str | Path) -> Scenario:
+    """Parse a scenario file. Whatever the path is (missing, a directory, a FIFO or device,
+    unreadable, too large, not UTF-8, not TOML) is one ScenarioError naming it; a FIFO is
+    never opened (stat first: opening one blocks until a writer comes)."""
+    import stat as st
     path = Path(path)
     try:
-        data = tomllib.loads(path.read_text())
+        mode = path.stat().st_mode
     except FileNotFoundError:
         raise ScenarioError(f"{path}: no such scenario file") from None
+    except OSError as e:
+        raise ScenarioError(f"{path}: cannot read the scenario file: {e.strerror or e}") from None
+    if st.S_ISDIR(mode):
+        raise ScenarioError(f"{path}: is a directory, expected a scenario file (.toml)")
+    if not st.S_ISREG(mode):
+        kind = "a FIFO (named pipe)" if st.S_ISFIFO(mode) else "a socket" if st.S_ISSOCK(mode) else \
+            "a device" if st.S_ISCHR(mode) or st.S_ISBLK(mode) else "not a regular file"
+        raise ScenarioError(f"{path}: is {kind}, expected a regular scenario file (.toml)")
+    try:
+        with open(path, "rb") as f:
+            raw = f.read(SCENARIO_MAX_BYTES + 1)
+    except OSError as e:
+        raise ScenarioError(f"{path}: cannot read the scenario file: {e.strerror or e}") from None
+    if len(raw) > SCENARIO_MAX_BYTES:
+        raise ScenarioError(f"{path}: larger than {SCENARIO_MAX_BYTES} bytes: not a scenario file")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        line = raw[:e.start].count(b"\n") + 1
+        raise ScenarioError(f"{path}: not UTF-8 text (byte {raw[e.start]:#04x} at offset {e.start}, line {line}): "
+                            "a scenario is a UTF-8 TOML file") from None
+    try:
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ScenarioError(f"{path}: not valid TOML: {e}") from None
     return parse(data, str(path))
