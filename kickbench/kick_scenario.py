@@ -12,6 +12,8 @@ PLANS = ("explicit", "robot")
 DERIVED_KEYS = ("omega_k", "theta_ext", "knee_gain", "alpha_scale")
 PLACEMENT_KINDS = ("fixed", "grid", "random")
 HIP_PITCH_RANGE = (-2.0, 1.0)  # core/robot.py; swing angles must stay inside it
+X_B_GAP = 0.01  # m: x_b is at least the ball radius plus this gap (the ball must not overlap the foot tip)
+KICK_STEP_HZ_MIN = 0.1  # Hz: the slowest kick step, plan = "robot"'s kick_step_hz range and an explicit plan's t_k
 
 
 @dataclass(frozen=True)
@@ -79,7 +81,7 @@ def _range_list(t, key, default, lo, hi, allowed):
     return tuple(float(x) for x in vals)
 
 
-def parse_kicks(root, data, path, robot: str = "adult135"):
+def parse_kicks(root, data, path, robot: str = "adult135", ball_radius: float = 0.11):
     kicks = []
     root.seen.add("kick")
     raw = data.get("kick", [])
@@ -124,7 +126,10 @@ def parse_kicks(root, data, path, robot: str = "adult135"):
     if "placement" in data or kicks:
         p = root.sub("placement")
         kind = p.get("kind", str, "fixed", check=lambda v: v in PLACEMENT_KINDS, allowed=f"one of {list(PLACEMENT_KINDS)}")
-        x_b = _range_list(p, "x_b", 0.20, 0.12, 0.6, "ball distances x_b from 0.12 m (just beyond the ball radius) to 0.6 m")
+        x_min = round(ball_radius + X_B_GAP, 9)
+        x_b = _range_list(p, "x_b", 0.20, x_min, 0.6,
+                          f"ball distances x_b from {x_min:g} m (ball.radius {ball_radius:g} m + a {X_B_GAP:g} m gap: "
+                          "the ball must not overlap the foot tip) to 0.6 m")
         lateral = _range_list(p, "lateral", 0.0, -0.15, 0.15, "lateral offsets from -0.15 to 0.15 m")
         angle = _range_list(p, "angle", 0.0, -0.6, 0.6, "approach angles from -0.6 to 0.6 rad")
         count = p.get("count", int, 1, check=in_range(1, 1_000_000), allowed="a placement count from 1 to 1000000")
@@ -135,6 +140,11 @@ def parse_kicks(root, data, path, robot: str = "adult135"):
         if kind == "random" and any(len(v) != 2 for v in (x_b, lateral, angle) if len(v) > 1):
             p.fail("placement", {"x_b": x_b, "lateral": lateral, "angle": angle},
                    "for kind = 'random', each of x_b, lateral, angle is a number or a [min, max] pair")
+        if kind == "random":
+            for key, v in (("x_b", x_b), ("lateral", lateral), ("angle", angle)):
+                if len(v) == 2 and v[0] > v[1]:
+                    p.fail(f"placement.{key}", list(v), "a [min, max] range with min <= max (kind = 'random' draws "
+                                                        "uniformly from min to max)")
         placements = Placements(kind, x_b, lateral, angle, count, noise)
 
     g = root.sub("kick_gait")
@@ -151,23 +161,62 @@ def parse_kicks(root, data, path, robot: str = "adult135"):
     g.done()
     for i, k in enumerate(kicks):
         if k.approach == "max_impulse" and k.plan == "explicit" and placements is not None:
-            _check_swing_within_limits(root, i, k, placements, robot)
+            _check_swing_within_limits(root, i, k, placements, robot, ball_radius)
     return kicks, placements, kick_gait
 
 
-def _check_swing_within_limits(root, i, k: KickApproach, placements: Placements, robot: str) -> None:
-    """theta_post (the swing's peak) added to the standing hip pitch must stay inside
-    the hip pitch joint limit, for the farthest ball of the placements."""
+def _check_swing_within_limits(root, i, k: KickApproach, placements: Placements, robot: str,
+                               ball_radius: float = 0.11) -> None:
+    """An explicit maximum-impulse plan, for the nearest and the farthest ball of the
+    placements (with the scenario's ball radius):
+    - theta_post (the swing's peak) added to the standing hip pitch must stay inside the
+      hip pitch joint limit. theta_post = theta_k + theta_ext + theta_sw, where theta_sw =
+      omega_k^2 / (2 alpha_k) and alpha_k = alpha_scale tau_h / I_l: a small alpha_scale
+      or a large omega_k swings as far as a large theta_ext, so the message blames the key
+      that makes theta_post too large (theta_ext only when theta_ext = 0 would fit) and
+      names all three;
+    - the kick must last at most 1 / KICK_STEP_HZ_MIN (10 s: plan = "robot"'s slowest kick
+      step). The kick step is as long as the plan (t_k), and a slow omega_k stretches it
+      as theta / omega_k: at omega_k = 1e-9 rad/s the foot would reach the ball after
+      1e8 s and the trial time out as a miss. The slowest omega_k allowed is derived."""
     from .core.controller import Controller
     from .core.kicks import plan_max_impulse
     from .core.robot import robot_by_name
     ctrl = Controller(robot=robot_by_name(robot))
     q = ctrl.standing_pose()
     hip = q[ctrl.robot.joint_names.index(f"{k.leg[0]}_hip_pitch")]
+    z_h = ctrl.config.hip_height
+
+    def plan(x_b, omega_k=k.omega_k, theta_ext=k.theta_ext):
+        return plan_max_impulse(k.leg, q, ball_radius, x_b, z_h, omega_k, theta_ext, alpha_scale=k.alpha_scale,
+                                robot=ctrl.robot)
+
+    keys = f"omega_k = {k.omega_k:g}, alpha_scale = {k.alpha_scale:g}, theta_ext = {k.theta_ext:g}"
     for x_b in (min(placements.x_b), max(placements.x_b)):
-        plan = plan_max_impulse(k.leg, q, 0.11, x_b, ctrl.config.hip_height, k.omega_k, k.theta_ext,
-                                alpha_scale=k.alpha_scale, robot=ctrl.robot)
-        if hip - plan.theta_post < HIP_PITCH_RANGE[0] or hip - plan.theta_pre > HIP_PITCH_RANGE[1]:
-            root.fail(f"kick[{i}].theta_ext", k.theta_ext,
+        p = plan(x_b)
+        if hip - p.theta_post < HIP_PITCH_RANGE[0] or hip - p.theta_pre > HIP_PITCH_RANGE[1]:
+            p0 = plan(x_b, theta_ext=0.0)
+            fits_without_ext = not (hip - p0.theta_post < HIP_PITCH_RANGE[0] or hip - p0.theta_pre > HIP_PITCH_RANGE[1])
+            key, value = ("theta_ext", k.theta_ext) if fits_without_ext else \
+                ("alpha_scale", k.alpha_scale) if k.alpha_scale < 1.0 else ("omega_k", k.omega_k)
+            root.fail(f"kick[{i}].{key}", value,
                       f"a swing that keeps the hip pitch inside {HIP_PITCH_RANGE} rad; with x_b = {x_b} m "
-                      f"theta_post = {plan.theta_post:.2f} rad reaches {hip - plan.theta_post:.2f} rad")
+                      f"theta_post = {p.theta_post:.2f} rad reaches {hip - p.theta_post:.2f} rad (theta_post = "
+                      f"theta_k {p.theta_k:.2f} + theta_ext {k.theta_ext:.2f} + theta_sw {p.theta_sw:.2f}, "
+                      f"theta_sw = omega_k^2 / (2 alpha_k), alpha_k = alpha_scale tau_h / I_l = {p.alpha_k:.1f} "
+                      f"rad/s^2; kick[{i}]: {keys})")
+        t_max = 1.0 / KICK_STEP_HZ_MIN
+        if p.t_k > t_max:
+            lo, hi = k.omega_k, NO_LOAD_SPEED  # the slowest omega_k whose kick fits: t_k falls with omega_k here
+            if plan(x_b, hi).t_k <= t_max:
+                for _ in range(40):
+                    mid = 0.5 * (lo + hi)
+                    lo, hi = (mid, hi) if plan(x_b, mid).t_k > t_max else (lo, mid)
+                hint = f"; the slowest omega_k that fits is about {math.ceil(hi * 1000) / 1000:g} rad/s"
+            else:
+                hint = ""
+            root.fail(f"kick[{i}].omega_k", k.omega_k,
+                      f"a kick speed that brings the foot to the ball and back within a kick step of at most "
+                      f"{t_max:g} s (kick_step_hz >= {KICK_STEP_HZ_MIN:g}, the slowest kick step of plan = 'robot'): with x_b = {x_b} m "
+                      f"the kick lasts t_k = {p.t_k:.3g} s and reaches the ball after {p.t_impact:.3g} s "
+                      f"(kick[{i}]: {keys}){hint}")

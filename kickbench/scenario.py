@@ -209,7 +209,7 @@ def parse(data: dict, path: str = "<scenario>") -> Scenario:
             tw.fail(f"walk[{i}]", w, "exactly one of 'duration_s' or 'steps'")
         walks.append(Walk(wname, vel, duration, steps))
 
-    kicks, placements, kick_gait = parse_kicks(root, data, path, robot)  # kick approaches and placements (their own keys)
+    kicks, placements, kick_gait = parse_kicks(root, data, path, robot, ball.radius)  # kick approaches and placements (their own keys)
     root.done()
     for i, k in enumerate(kicks):  # kick_scenario reads the name; an empty one is refused here
         if not k.name.strip():
