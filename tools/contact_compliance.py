@@ -29,6 +29,7 @@ import numpy as np  # noqa: E402
 from kickbench import physics_checks as pc  # noqa: E402
 from kickbench.backends.registry import backend_info, get_backend  # noqa: E402
 from kickbench.kick_trial import run_kick  # noqa: E402
+from kickbench.results import git_commit  # noqa: E402
 from kickbench.runner import trial_seed  # noqa: E402
 from kickbench.scenario import load  # noqa: E402
 from kickbench.trials import controller_for, scene_for  # noqa: E402
@@ -96,6 +97,8 @@ def main(argv=None):
     cases = [k.name for k in sc.kicks]
     lines = [f"# Ball-contact duration against the cross-engine gap (`{Path(args.scenario).name}`, "
              f"{args.trials} trials per case, the same seeds on every row)", "",
+             f"- commit `{git_commit()}`; engines: " + ", ".join(f"{n} {backend_info(n).version}" for n in ("pybullet", "mujoco")
+                                                          if backend_info(n).available), "",
              f"PyBullet's ball made compliant: k = {drop['k']:.0f} N/m, c = {drop['c']:.1f} N s/m (target "
              f"{args.contact_ms:g} ms, damping scale {args.damping_scale:g}); a 1 m drop over 10 impact phases gives "
              f"e = {drop['e'][0]:.3f}-{drop['e'][1]:.3f} and a {drop['contact_ms']:.1f} ms contact (shipped PyBullet: "
@@ -117,7 +120,7 @@ def main(argv=None):
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
         (out / "contact_compliance.md").write_text(text)
-        (out / "contact_compliance.json").write_text(json.dumps(dict(drop=drop, engines=engines, args=vars(args)), indent=1))
+        (out / "contact_compliance.json").write_text(json.dumps(dict(commit=git_commit(), drop=drop, engines=engines, args=vars(args)), indent=1))
 
 
 if __name__ == "__main__":
