@@ -67,6 +67,11 @@ FIDELITY: dict[str, str] = {
                         "1.5 m/s adds 0.072 m/s to the ball's exit speed (2.167 -> 2.239 m/s; the push of the one "
                         "step, restituted: (1 + e) F dt / (M + m)), against 0.386 m/s on MuJoCo "
                         "(tests/test_strike.py::test_driven_strike_contact_duration)",
+    "warnings": "none exposed: dartpy 6.20 has no warning counter, callback or solver status in its Python API "
+                "(DART writes its warnings, dtwarn, to its log on stderr; dartpy.common.warn only writes one), so a DART trial "
+                "cannot turn an engine warning into a trial error as MuJoCo's do (data.warning). What a warning "
+                "would flag is caught by kickbench's own checks on every control tick (kickbench/sim.py: a "
+                "non-finite state, the ball over 40 m/s, a body over 20 m/s, a joint over 100 rad/s)",
 }
 
 

@@ -87,6 +87,13 @@ FIDELITY: dict[str, str] = {
                         "1.5 m/s adds 0.072 m/s to the ball's exit speed (2.158 -> 2.230 m/s; the push of the one "
                         "step, restituted: (1 + e) F dt / (M + m)), against 0.386 m/s on MuJoCo "
                         "(tests/test_strike.py::test_driven_strike_contact_duration)",
+    "warnings": "none exposed: PyBullet 3.2.7 prints its warnings (b3Warning) to the process's stdout and has no "
+                "warning counter or callback in its Python API, so a PyBullet trial cannot turn an engine warning "
+                "into a trial error as MuJoCo's do (data.warning). What a warning would flag is caught by "
+                "kickbench's own checks on every control tick (kickbench/sim.py: a non-finite state, the ball "
+                "over 40 m/s, a body over 20 m/s, a joint over 100 rad/s). setPhysicsEngineParameter("
+                "reportSolverAnalytics=1) makes stepSimulation return each island's solver residual (NaN after "
+                "a non-finite state): not used, the same state is already a trial error",
 }
 
 
