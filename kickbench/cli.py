@@ -30,12 +30,12 @@ EXIT_OK, EXIT_TRIAL_FAILED, EXIT_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 def resume_command(argv: list[str]) -> str:
     """The command line that resumes an interrupted run: the same arguments less --rerun
-    (which would start over)."""
+    (which would start over) and --rerun-failed (the failed rows it removed rerun anyway)."""
     import os
     import shlex
     prog = os.path.basename(sys.argv[0]) if sys.argv and sys.argv[0] else ""
     head = ["kickbench"] if prog == "kickbench" else [sys.executable, "-m", "kickbench.cli"]
-    return shlex.join(head + [a for a in argv if a != "--rerun"])
+    return shlex.join(head + [a for a in argv if a not in ("--rerun", "--rerun-failed")])
 
 
 def cmd_run(args) -> int:
@@ -52,6 +52,15 @@ def cmd_run(args) -> int:
     if twice:
         print(f"error: --backend {twice[0]!r} is given {backends.count(twice[0])} times: name each backend once",
               file=sys.stderr)
+        return 2
+    if args.rerun and (args.rerun_failed or args.append_new):
+        flag = "--rerun-failed" if args.rerun_failed else "--append-new"
+        print(f"error: --rerun starts over (deleting --out's rows): {flag} keeps them; give one of the two",
+              file=sys.stderr)
+        return 2
+    if (args.rerun_failed or args.append_new) and args.out is None:
+        print(f"error: {'--rerun-failed' if args.rerun_failed else '--append-new'} needs --out (the results "
+              "directory whose rows it keeps)", file=sys.stderr)
         return 2
     if args.out is not None and not args.out.strip():
         print(f"error: --out {args.out!r}: expected a directory path (leave --out out to write nothing)", file=sys.stderr)
@@ -81,7 +90,8 @@ def cmd_run(args) -> int:
     from .results import ResultsError
     from .runner import RunInterrupted
     try:
-        rows = run(sc, backends, trials, args.jobs, out, progress=not args.quiet, rerun=args.rerun)
+        rows = run(sc, backends, trials, args.jobs, out, progress=not args.quiet, rerun=args.rerun,
+                   rerun_failed=args.rerun_failed, append_new=args.append_new)
     except ResultsError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -121,8 +131,8 @@ def cmd_scenarios(args) -> int:
 def cmd_report(args) -> int:
     from .report import write_report
     try:
-        path = write_report(Path(args.dir))
-    except (FileNotFoundError, ValueError) as e:
+        path = write_report(Path(args.dir), require_run_json=True)
+    except (OSError, ValueError) as e:  # ResultsError is a ValueError: one line, exit 2
         print(f"error: {e}", file=sys.stderr)
         return 2
     print(f"wrote {path}")
@@ -145,6 +155,13 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--rerun", action="store_true",
                    help="start over: delete --out's trials.csv and run.json (a resume refuses rows of another "
                         "scenario content, kickbench version or engine version)")
+    r.add_argument("--rerun-failed", action="store_true",
+                   help="remove --out's failed rows (ok=false: errors, diverged, WorkerDied) from trials.csv and run "
+                        "those trials again; the other rows are kept")
+    r.add_argument("--append-new", action="store_true",
+                   help="accept an --out of another scenario content (e.g. a case added): keep its rows as they are "
+                        "and run only the trials not on disk; the file then mixes scenario versions (a warning, "
+                        "run.json's content_hashes, the report's top say so)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=cmd_run)
     sub.add_parser("backends", help="list backends, their state and engine version").set_defaults(func=cmd_backends)

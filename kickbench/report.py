@@ -12,7 +12,7 @@ from .core.robot import Turf
 from .core.turf import rolling_distance
 from .paper_table import LABEL, PAPER, PAPER_RATIO
 from .plots import distance_budget_plot
-from .results import TrialRow, read_rows
+from .results import ResultsError, TrialRow, read_rows_strict
 
 APPROACHES = ("waveform", "max_impulse")
 
@@ -303,13 +303,71 @@ def fidelity_section(directory: Path) -> list[str]:
     return lines
 
 
-def write_report(directory: Path, title: str | None = None) -> Path:
+def run_meta(directory: Path, required: bool = False) -> dict | None:
+    """DIR/run.json as a dict; None when there is none (unless `required`). A run.json
+    that is not readable JSON of an object is a ResultsError."""
+    import json
+    path = directory / "run.json"
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        if required:
+            raise ResultsError(f"{path}: missing: the report needs the run's record (scenario, engines, fidelity), "
+                               "which `kickbench run --out DIR` writes beside trials.csv") from None
+        return None
+    except IsADirectoryError:
+        raise ResultsError(f"{path}: is a directory, not a run.json") from None
+    except UnicodeDecodeError as e:
+        raise ResultsError(f"{path}: not UTF-8 text (byte {e.object[e.start:e.start + 1]!r} at offset {e.start}): "
+                           "not a run.json") from None
+    except OSError as e:
+        raise ResultsError(f"{path}: cannot read: {e.strerror or e}") from None
+    try:
+        meta = json.loads(text)
+    except ValueError as e:
+        raise ResultsError(f"{path}: not readable JSON ({e}): a corrupt run.json") from None
+    if not isinstance(meta, dict):
+        raise ResultsError(f"{path}: a JSON {type(meta).__name__}, not the object kickbench writes")
+    return meta
+
+
+def mixed_versions(df, meta: dict | None) -> list[str]:
+    """The report's opening warning when trials.csv holds rows of more than one scenario
+    content (`kickbench run --append-new`, or rows an older kickbench wrote without the
+    hash beside newer ones): the tables pool them."""
+    counts = df.scenario_hash.fillna("").astype(str).value_counts()
+    if len(counts) < 2:
+        return []
+    current = (meta or {}).get("content_hash")
+    parts = [f"`{h.split(':', 1)[-1][:12]}` {n} rows" + (" (run.json's: the latest)" if h == current else "")
+             if h else f"{n} rows without a hash (older kickbench)" for h, n in sorted(counts.items())]
+    return [f"> **Warning: this trials.csv mixes {len(counts)} scenario versions** ({'; '.join(parts)}): "
+            "rows were kept from an earlier scenario content (`kickbench run --append-new`). The tables below pool "
+            "them; run.json's `previous_scenarios` holds the earlier contents. To compare one version only, "
+            "rerun into a fresh --out.", ""]
+
+
+def _hashes(df, meta: dict | None) -> str:
+    found = sorted({h for h in df.scenario_hash.astype(str) if h})
+    if found:
+        return ", ".join(f"`{h}`" for h in found)
+    recorded = (meta or {}).get("content_hash")
+    return f"`{recorded}` (run.json; the rows predate the scenario_hash column)" if recorded else "not recorded"
+
+
+def write_report(directory: Path, title: str | None = None, require_run_json: bool = False) -> Path:
+    """DIR/report.md and its plots. A trials.csv or run.json that is not one (binary,
+    torn, a foreign header, corrupt JSON) is a ResultsError; `require_run_json` (the CLI)
+    refuses a directory without run.json."""
+    if not directory.exists():
+        raise ResultsError(f"{directory}: no such directory")
+    if not directory.is_dir():
+        raise ResultsError(f"{directory}: not a directory (give the results directory holding trials.csv)")
     csv_path = directory / "trials.csv"
     if not csv_path.exists():
         raise FileNotFoundError(f"{csv_path}: no trials.csv (run `kickbench run SCENARIO --out {directory}` first)")
-    rows = read_rows(csv_path)
-    if not rows:
-        raise ValueError(f"{csv_path}: no complete rows")
+    rows = read_rows_strict(csv_path)
+    meta = run_meta(directory, required=require_run_json)
     df = _frame(rows)
     kicks = df[df.approach != "walk"]
     walks = df[df.approach == "walk"]
@@ -323,7 +381,8 @@ def write_report(directory: Path, title: str | None = None) -> Path:
              f"- kickbench commit: {', '.join(commits) or 'unknown'}",
              f"- engines: {', '.join(engines) or 'unknown'}",
              f"- machine: {platform.machine()}, {platform.system()}, Python {platform.python_version()}",
-             ""]
+             f"- scenario content: {_hashes(df, meta)}",
+             "", *mixed_versions(df, meta)]
     if len(kicks):
         lines += ["## Kicking distance and falls (the paper's Table I, per backend)", "", *kick_table(kicks), "",
                   "Fall-rate intervals are 95 % Wilson score intervals.", "",

@@ -69,10 +69,16 @@ class TrialRow:
     knee_gain: float = NAN
     engine_version: str = ""
     commit: str = ""
+    scenario_hash: str = ""  # content_hash of the scenario the row ran (run.json's content_hash)
 
     @classmethod
     def columns(cls) -> list[str]:
         return [f.name for f in fields(cls)]
+
+    @classmethod
+    def required(cls) -> list[str]:
+        """Columns without a default: in every trials.csv kickbench has written."""
+        return [f.name for f in fields(cls) if f.default is dataclasses.MISSING]
 
     @classmethod
     def types(cls) -> dict[str, type]:
@@ -99,6 +105,10 @@ def _check_header(path: Path, first: bytes) -> None:
             header = None
     else:  # only a torn header: a prefix of ours is cut below, anything else is foreign
         header = expected if ",".join(expected).encode().startswith(first.rstrip(b"\r")) else None
+    if header == [c for c in expected if c != "scenario_hash"]:
+        raise ResultsError(f"{path}: written by an older kickbench (no scenario_hash column: its rows do not say "
+                           "which scenario content they are of): refusing to append to it; use --rerun to start "
+                           "over or another --out (`kickbench report` still reads it)")
     if header != expected:
         shown = first[:80].decode("utf-8", "replace").rstrip("\r\n")
         raise ResultsError(f"{path}: not a kickbench trials.csv of this version (header {shown!r}..., expected "
@@ -195,21 +205,150 @@ def _parse(value: str, typ):
 
 
 def read_rows(path: Path) -> list[TrialRow]:
-    """Rows of a trials.csv; a half-written last line (killed mid-write) is dropped."""
+    """Rows of a trials.csv; a half-written last line (killed mid-write: no final newline,
+    however many of its fields made it) is dropped, as is a record that does not parse."""
     if not path.exists():
         return []
     types = TrialRow.types()
     rows = []
     with open(path, newline="") as f:
-        reader = csv.DictReader(f)
-        for rec in reader:
-            if any(v is None for v in rec.values()) or None in rec:
+        records = _records(f)
+        header = next(records, (None,))[0]
+        if header is None:
+            return []
+        for rec, raw, _ in records:
+            if not raw.endswith("\n") or len(rec) != len(header):
                 continue
             try:
-                rows.append(TrialRow(**{k: _parse(v, types[k]) for k, v in rec.items() if k in types}))
+                rows.append(TrialRow(**{k: _parse(v, types[k]) for k, v in zip(header, rec) if k in types}))
             except (TypeError, ValueError):
                 continue
     return rows
+
+
+def _records(f):
+    """(fields, raw text, first line number) of each CSV record of the open text file
+    `f` (newline=""): the raw text is the record's bytes as written, quoted newlines
+    included, so a rewrite can copy kept records unchanged."""
+    buf: list[str] = []
+    line = [0]
+
+    def lines():
+        for text in f:
+            buf.append(text)
+            line[0] += 1
+            yield text
+
+    start = 1
+    for rec in csv.reader(lines()):
+        raw = "".join(buf)
+        buf.clear()
+        yield rec, raw, start
+        start = line[0] + 1
+
+
+def read_rows_strict(path: Path) -> list[TrialRow]:
+    """Rows of a trials.csv, or one ResultsError saying what is wrong with it: not a
+    file, binary, not UTF-8, empty, a header that is not kickbench's (older versions'
+    subsets of the columns are read, their missing columns at the defaults), a torn
+    last line or a record that does not parse (naming its line). `kickbench report`
+    reads with this; read_rows (resume) drops a torn last line silently."""
+    if path.is_dir():
+        raise ResultsError(f"{path}: is a directory, not a trials.csv")
+    if not path.exists():
+        raise ResultsError(f"{path}: no trials.csv")
+    check_csv_bytes(path)
+    types, required = TrialRow.types(), TrialRow.required()
+    repair = ("a run killed while writing; `kickbench run SCENARIO --out DIR` with the same scenario repairs it "
+              "and reruns that trial")
+    try:
+        with open(path, newline="", encoding="utf-8") as f:
+            records = _records(f)
+            try:
+                header, raw, _ = next(records)
+            except StopIteration:
+                raise ResultsError(f"{path}: empty (no header, no rows)") from None
+            if not raw.endswith("\n"):
+                raise ResultsError(f"{path}: only a torn header line ({raw[:60]!r}...): {repair}")
+            unknown = [c for c in header if c not in types]
+            missing = [c for c in required if c not in header]
+            if unknown or missing or len(set(header)) != len(header):
+                raise ResultsError(f"{path}: not a kickbench trials.csv (header {','.join(header)[:80]!r}...: "
+                                   + (f"unknown columns {unknown[:3]}" if unknown else
+                                      f"missing columns {missing[:3]}" if missing else "a column twice") + ")")
+            rows = []
+            for rec, raw, line in records:
+                if not raw.endswith("\n"):
+                    raise ResultsError(f"{path}: line {line} is torn (no final newline: {repair})")
+                if len(rec) != len(header):
+                    raise ResultsError(f"{path}: line {line} has {len(rec)} fields, the header {len(header)}: "
+                                       "not a row kickbench wrote (a glued or edited line)")
+                try:
+                    rows.append(TrialRow(**{k: _parse(v, types[k]) for k, v in zip(header, rec)}))
+                except (TypeError, ValueError) as e:
+                    raise ResultsError(f"{path}: line {line} does not parse as a row ({e})") from None
+    except UnicodeDecodeError as e:
+        raise ResultsError(f"{path}: not UTF-8 text (byte {e.object[e.start:e.start + 1]!r} at offset {e.start} "
+                           "of a chunk): not a trials.csv") from None
+    except csv.Error as e:
+        raise ResultsError(f"{path}: not a readable CSV ({e})") from None
+    except OSError as e:
+        raise ResultsError(f"{path}: cannot read: {e.strerror or e}") from None
+    if not rows:
+        raise ResultsError(f"{path}: a header and no rows")
+    return rows
+
+
+def check_csv_bytes(path: Path) -> None:
+    """Refuse (ResultsError) a file with a NUL byte: binary data, never a text CSV."""
+    try:
+        with open(path, "rb") as f:
+            offset = 0
+            while chunk := f.read(1 << 20):
+                if (i := chunk.find(b"\x00")) >= 0:
+                    raise ResultsError(f"{path}: binary data (a NUL byte at offset {offset + i}), not a trials.csv")
+                offset += len(chunk)
+    except OSError as e:
+        raise ResultsError(f"{path}: cannot read: {e.strerror or e}") from None
+
+
+def drop_rows(path: Path, keys: set[tuple]) -> int:
+    """Rewrite trials.csv without the rows whose key() is in `keys`, atomically (a
+    temporary file in the same directory, fsynced, renamed over it): the other
+    records are copied byte for byte. Returns the rows dropped."""
+    if not keys or not path.exists():
+        return 0
+    prepare_csv(path)
+    dropped = 0
+    tmp = path.with_name(path.name + ".tmp")
+    try:
+        with open(path, newline="", encoding="utf-8") as f, open(tmp, "w", newline="", encoding="utf-8") as out:
+            records = _records(f)
+            header, raw, _ = next(records)
+            out.write(raw)
+            for rec, raw, _ in records:
+                if len(rec) == len(header):
+                    r = dict(zip(header, rec))
+                    try:
+                        key = (r["backend"], r["case"], int(r["placement"]), int(r["trial"]))
+                    except (KeyError, ValueError):
+                        key = None
+                    if key in keys:
+                        dropped += 1
+                        continue
+                out.write(raw)
+            out.flush()
+            os.fsync(out.fileno())
+        os.replace(tmp, path)
+        dir_fd = os.open(path.parent, os.O_RDONLY)
+        try:
+            os.fsync(dir_fd)
+        finally:
+            os.close(dir_fd)
+    except (OSError, UnicodeDecodeError, csv.Error, StopIteration) as e:
+        tmp.unlink(missing_ok=True)
+        raise ResultsError(f"{path}: cannot rewrite it without the failed rows: {e}") from None
+    return dropped
 
 
 # --- resume keyed on content -------------------------------------------------------
@@ -268,20 +407,43 @@ def check_out_dir(out_dir: Path) -> None:
             break
 
 
-def check_resume(out_dir: Path, scenario: dict, version: str, engines: dict[str, str]) -> int:
+@dataclass
+class ResumeInfo:
+    """What check_resume found in an --out: the rows on disk, the content hashes run.json
+    records (content_hashes, else its content_hash) of other scenario versions whose rows are
+    kept, and the rows of each hash."""
+    rows: int = 0
+    other_hashes: list = dataclasses.field(default_factory=list)  # rows' content hashes other than this scenario's
+    row_hashes: dict = dataclasses.field(default_factory=dict)
+    previous_scenarios: dict = dataclasses.field(default_factory=dict)  # hash -> parsed scenario, for run.json
+
+    def other_rows(self, current: str) -> int:
+        """Rows of a scenario content other than `current`."""
+        return sum(n for h, n in self.row_hashes.items() if h != current)
+
+
+def _short(h: str) -> str:
+    return h.split(":", 1)[-1][:12] if h else "(none)"
+
+
+def check_resume(out_dir: Path, scenario: dict, version: str, engines: dict[str, str],
+                 append_new: bool = False) -> ResumeInfo:
     """Refuse (ResultsError) to resume into `out_dir` unless its rows are of this run:
     run.json's content hash of the scenario, kickbench version and the engine versions of
-    the backends both runs use must match. Reads only; returns the rows found on disk."""
+    the backends both runs use must match, and every row's scenario_hash must be one run.json
+    records. `append_new` accepts another scenario content (run.json's and the rows'); the
+    versions must still match. Reads only; returns what it found (ResumeInfo)."""
     csv_path, meta_path = out_dir / "trials.csv", out_dir / "run.json"
     if out_dir.exists() and not out_dir.is_dir():
         raise ResultsError(f"{out_dir}: --out is not a directory")
     check_csv(csv_path)
     try:
-        n = len(read_rows(csv_path))
+        rows = read_rows(csv_path)
     except (UnicodeDecodeError, csv.Error, OSError) as e:
         raise ResultsError(f"{csv_path}: cannot be read as a trials.csv ({e}); use --rerun to start over") from None
+    n = len(rows)
     if n == 0:
-        return 0
+        return ResumeInfo()
     hint = "use --rerun to start over (its trials.csv is deleted) or another --out"
     try:
         meta = json.loads(meta_path.read_text())
@@ -293,21 +455,44 @@ def check_resume(out_dir: Path, scenario: dict, version: str, engines: dict[str,
     if not isinstance(meta, dict) or "content_hash" not in meta:
         raise ResultsError(f"{meta_path}: no content hash (written by an older kickbench): cannot tell whether its "
                            f"{n} rows are of this scenario; {hint}")
-    changes = []
-    if meta["content_hash"] != content_hash(scenario):
+    current = content_hash(scenario)
+    changes, versions = [], []
+    if meta["content_hash"] != current:
         old = meta.get("scenario")
         changes += scenario_changes(old, scenario) if isinstance(old, dict) else []
-        changes = changes or [f"content hash {meta['content_hash']} -> {content_hash(scenario)}"]
+        changes = changes or [f"content hash {meta['content_hash']} -> {current}"]
     if meta.get("kickbench_version") != version:
-        changes.append(f"kickbench version: {meta.get('kickbench_version')!r} -> {version!r}")
+        versions.append(f"kickbench version: {meta.get('kickbench_version')!r} -> {version!r}")
     old_engines = meta.get("engines") if isinstance(meta.get("engines"), dict) else {}
     for b in sorted(set(old_engines) & set(engines)):
         if old_engines[b] != engines[b]:
-            changes.append(f"engine {b}: {old_engines[b]!r} -> {engines[b]!r}")
-    if changes:
+            versions.append(f"engine {b}: {old_engines[b]!r} -> {engines[b]!r}")
+    if versions or (changes and not append_new):
+        tail = "" if versions else (" (or --append-new: keep them and run only the trials not on disk, the file "
+                                    "then mixing scenario versions)")
         raise ResultsError(f"{out_dir}: its {n} rows are of another run, refusing to resume into them; what changed: "
-                           f"{'; '.join(changes)}; {hint}")
-    return n
+                           f"{'; '.join(changes + versions)}; {hint}{tail}"
+                           + ("; --append-new accepts another scenario content, never another kickbench or "
+                              "engine version" if versions and append_new else ""))
+    recorded = meta.get("content_hashes")
+    recorded = [h for h in recorded if isinstance(h, str)] if isinstance(recorded, list) else []
+    recorded = recorded or [meta["content_hash"]]
+    row_hashes: dict[str, int] = {}
+    for r in rows:
+        row_hashes[r.scenario_hash] = row_hashes.get(r.scenario_hash, 0) + 1
+    foreign = {h: k for h, k in row_hashes.items() if h not in recorded}
+    if foreign and not append_new:
+        shown = ", ".join(f"{k} of {_short(h)}" for h, k in sorted(foreign.items(), key=lambda hk: -hk[1])[:3])
+        raise ResultsError(f"{csv_path}: {sum(foreign.values())} of its {n} rows carry a scenario hash that run.json "
+                           f"does not record ({shown}; run.json: {', '.join(map(_short, recorded))}): rows of another "
+                           f"scenario content, refusing to resume into them; {hint}, or --append-new to keep them "
+                           "(the file then mixes scenario versions)")
+    previous = meta.get("previous_scenarios") if isinstance(meta.get("previous_scenarios"), dict) else {}
+    if meta["content_hash"] != current and isinstance(meta.get("scenario"), dict):
+        previous = dict(previous, **{meta["content_hash"]: meta["scenario"]})
+    keep = [h for h in recorded + sorted(foreign) if h != current and h in row_hashes]
+    return ResumeInfo(rows=n, other_hashes=keep, row_hashes=row_hashes,
+                      previous_scenarios={h: v for h, v in previous.items() if h in keep})
 
 
 def git_commit(root: Path | None = None) -> str:

@@ -12,8 +12,8 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Iterator
 
-from .results import (ResultsError, TrialRow, append_row, check_out_dir, check_resume, content_hash, git_commit, host_info, kickbench_version,
-                      prepare_csv, read_rows, write_run_json)
+from .results import (ResultsError, ResumeInfo, TrialRow, append_row, check_out_dir, check_resume, content_hash, drop_rows,
+                      git_commit, host_info, kickbench_version, prepare_csv, read_rows, write_run_json)
 from .scenario import Scenario
 from .seeds import trial_seed  # also kickbench.runner.trial_seed, the path tests and tools use
 
@@ -59,7 +59,8 @@ def run_cell(sc: Scenario, cell: Cell, stamp: dict | None = None) -> TrialRow:
     Any failure becomes a row with its error."""
     row = _run_cell(sc, cell)
     if stamp:
-        row = replace(row, engine_version=stamp.get("engines", {}).get(cell.backend, ""), commit=stamp.get("commit", ""))
+        row = replace(row, engine_version=stamp.get("engines", {}).get(cell.backend, ""), commit=stamp.get("commit", ""),
+                      scenario_hash=stamp.get("scenario_hash", ""))
     return row
 
 
@@ -209,7 +210,7 @@ def _worker_died_row(sc: Scenario, cell: Cell, stamp: dict | None, pid: int, cod
                     fell=False, fall_time_s=NAN, sim_time_s=0.0, wall_time_s=NAN, real_time_factor=NAN,
                     walked_s=0.0, distance_travelled_m=NAN,
                     engine_version=(stamp or {}).get("engines", {}).get(cell.backend, ""),
-                    commit=(stamp or {}).get("commit", ""))
+                    commit=(stamp or {}).get("commit", ""), scenario_hash=(stamp or {}).get("scenario_hash", ""))
 
 
 def _run_pool(sc: Scenario, todo: list[Cell], jobs: int, stamp: dict, finish, stop: _Stop) -> None:
@@ -307,19 +308,31 @@ def engine_fidelity(backends: list[str]) -> dict[str, dict[str, str]]:
 
 
 def run(sc: Scenario, backends: list[str], trials: int, jobs: int, out_dir: Path | None,
-        progress: bool = True, rerun: bool = False) -> list[TrialRow]:
+        progress: bool = True, rerun: bool = False, rerun_failed: bool = False, append_new: bool = False,
+        warn=None) -> list[TrialRow]:
     """Run the matrix. With `out_dir`, rows already in trials.csv are skipped
     (resume) and every new row is appended the moment its trial ends. A trials.csv
-    of another run (results.check_resume: scenario content, kickbench and engine
-    versions) raises results.ResultsError before anything is written, unless `rerun`
-    (its trials.csv and run.json are deleted: start over)."""
+    of another run (results.check_resume: scenario content in run.json and in each
+    row's scenario_hash, kickbench and engine versions) raises results.ResultsError
+    before anything is written, unless `rerun` (its trials.csv and run.json are
+    deleted: start over) or, for another scenario content only, `append_new` (its rows
+    are kept as they are, only the cells not on disk run, run.json records every
+    content hash in the file). `rerun_failed`: rows with ok=false among this run's
+    cells are removed from trials.csv (an atomic rewrite) and run again. `warn(line)`
+    gets the warning when the file mixes scenario versions (default: stderr)."""
+    import sys
     from tqdm import tqdm
 
+    warn = warn or (lambda line: print(line, file=sys.stderr))
     cells = cells_for(sc, backends, trials)
     done: dict[tuple, TrialRow] = {}
     csv_path = None
     engines = engine_versions(backends)
     scenario = asdict(sc)
+    this_hash = content_hash(scenario)
+    resume = ResumeInfo()
+    dropped = 0
+    others: dict[str, int] = {}  # rows kept of another scenario content (--append-new), per hash
     if out_dir is not None:
         csv_path = out_dir / "trials.csv"
         check_out_dir(out_dir)
@@ -330,7 +343,7 @@ def run(sc: Scenario, backends: list[str], trials: int, jobs: int, out_dir: Path
                         p.unlink()
                     except OSError as e:
                         raise ResultsError(f"{p}: --rerun cannot delete it: {e.strerror or e}") from None
-        check_resume(out_dir, scenario, kickbench_version(), engines)
+        resume = check_resume(out_dir, scenario, kickbench_version(), engines, append_new=append_new)
         try:
             out_dir.mkdir(parents=True, exist_ok=True)
         except OSError as e:
@@ -338,27 +351,45 @@ def run(sc: Scenario, backends: list[str], trials: int, jobs: int, out_dir: Path
         if not os.access(out_dir, os.W_OK | os.X_OK):
             raise ResultsError(f"{out_dir}: --out is not writable")
         prepare_csv(csv_path)  # a torn last line cut before reading and appending
+        if rerun_failed:
+            wanted = {c.key() for c in cells}
+            dropped = drop_rows(csv_path, {r.key() for r in read_rows(csv_path) if not r.ok and r.key() in wanted})
         for r in read_rows(csv_path):
-            if r.scenario == sc.name:
+            if r.scenario == sc.name or append_new or r.scenario_hash in resume.other_hashes:
                 done[r.key()] = r
+        for r in done.values():
+            if r.scenario_hash != this_hash:
+                others[r.scenario_hash] = others.get(r.scenario_hash, 0) + 1
+        if others:
+            kinds = ", ".join(f"{k} rows of {h.split(':', 1)[-1][:12] or '(none)'}" for h, k in sorted(others.items()))
+            warn(f"warning: {csv_path} mixes scenario versions: {kinds} kept beside this scenario's "
+                 f"{this_hash.split(':', 1)[-1][:12]} (run.json content_hashes records each; "
+                 "kickbench report says so at its top; --rerun starts over)")
     todo = [c for c in cells if c.key() not in done]
     started = time.time()
-    meta = dict(scenario=scenario, content_hash=content_hash(scenario), kickbench_version=kickbench_version(),
+    meta = dict(scenario=scenario, content_hash=this_hash, kickbench_version=kickbench_version(),
                 backends=backends, trials=trials, jobs=jobs, commit=git_commit(),
                 engines=engines, fidelity=engine_fidelity(backends), host=host_info(),
                 started=started, cells=len(cells),
                 resumed=len(cells) - len(todo))
+    if others:  # --append-new (now or before): the file mixes scenario versions
+        meta.update(content_hashes=[*sorted(others), this_hash],
+                    previous_scenarios={h: v for h, v in resume.previous_scenarios.items() if h in others})
+    if rerun_failed:
+        meta["rerun_failed"] = dropped
     if out_dir is not None:
         try:
             write_run_json(out_dir / "run.json", dict(meta, status="running"))
         except OSError as e:
             raise ResultsError(f"{out_dir / 'run.json'}: cannot be written: {e.strerror or e}") from None
-    stamp = dict(engines=meta["engines"], commit=meta["commit"])
+    stamp = dict(engines=meta["engines"], commit=meta["commit"], scenario_hash=this_hash)
     rows = dict(done)
     bar = tqdm(total=len(cells), initial=len(cells) - len(todo), unit="trial", disable=not progress,
                dynamic_ncols=True, desc=sc.name)
 
     def finish(row: TrialRow):
+        if not row.scenario_hash:  # rows of a batching backend (kickbench.batch_kicks) are stamped here
+            row = replace(row, scenario_hash=this_hash)
         rows[row.key()] = row
         if csv_path is not None:
             append_row(csv_path, row)
