@@ -12,20 +12,12 @@ from .core.gait import Plan
 from .core.servo import ServoParams, servo_params
 from .backends.base import Backend, Observation, ResetState
 
-FALL_HEIGHT = 0.5  # trunk origin below this: fallen
-FALL_TILT = math.radians(45.0)  # trunk tilted more than this: fallen
-# Physical bounds of every CPU trial (the MJX path is to adopt the same ones). A trial
-# whose state leaves them is a failed row (ok = false) whose error names what diverged and
-# the sim time; the checks only observe, so valid trials are unchanged.
-BALL_SPEED_MAX = 40.0  # m/s: nothing in this benchmark legitimately comes near it (the hardest
-#   kicks launch the ball below 10 m/s; a professional's shot is about 35 m/s). Also bounds the
-#   ball's spin surface speed |omega| r.
-BODY_SPEED_MAX = 20.0  # m/s, any robot body's centre of mass: the servos' no-load speed (3.87 rad/s)
-#   swings a 0.7 m leg at under 3 m/s per joint, a fall from the trunk's 1.35 m height reaches
-#   5 m/s; the fastest body of the paper_table1 kicks peaks at 2.1 m/s on all three CPU engines.
-#   20 m/s is 4x the fall and 10x the kicks, far below a blow-up (hundreds of m/s)
-JOINT_SPEED_MAX = 100.0  # rad/s: 25x the servos' no-load speed
-DIVERGED_SPEED = JOINT_SPEED_MAX  # the former name of the joint bound
+# The fall thresholds and the physical bounds of every trial, CPU and MJX alike (a trial
+# whose state leaves them is a failed row whose error names what diverged and the sim
+# time; the checks only observe, so valid trials are unchanged): core.sanity.
+from .core import sanity
+from .core.sanity import (BALL_SPEED_MAX, BODY_SPEED_MAX, DIVERGED_SPEED, FALL_HEIGHT, FALL_TILT,  # noqa: F401
+                          JOINT_SPEED_MAX)
 
 
 class SimulationDiverged(RuntimeError):
@@ -60,25 +52,23 @@ def check_finite(obs: Observation, fastest_body: tuple[str, float] | None = None
     if not np.isfinite(np.concatenate([np.ravel(getattr(obs, name)) for name in _STATE])).all():
         for name in _STATE:  # name the first non-finite field (only on the failure path)
             if not np.all(np.isfinite(getattr(obs, name))):
-                raise SimulationDiverged(f"non-finite {name} at t={t:.3f} s")
+                raise SimulationDiverged(sanity.describe(sanity.NON_FINITE, t, name=name))
     qd = np.abs(obs.joint_qd)
     if qd.size and qd.max() > JOINT_SPEED_MAX:
         from .core.robot import JOINT_NAMES
         j = int(np.argmax(qd))
         name = JOINT_NAMES[j] if len(qd) == len(JOINT_NAMES) else f"joint {j}"
-        raise SimulationDiverged(f"joint {name} at {qd[j]:.3g} rad/s > {JOINT_SPEED_MAX:g} rad/s at t={t:.3f} s")
+        raise SimulationDiverged(sanity.describe(sanity.JOINT_SPEED, t, float(qd[j]), name))
     ball = float(np.linalg.norm(obs.ball_vel))
     if ball > BALL_SPEED_MAX:
-        raise SimulationDiverged(f"ball at {ball:.3g} m/s > {BALL_SPEED_MAX:g} m/s at t={t:.3f} s")
+        raise SimulationDiverged(sanity.describe(sanity.BALL_SPEED, t, ball))
     if ball_radius is not None:
         spin = float(np.linalg.norm(obs.ball_angvel)) * ball_radius
         if spin > BALL_SPEED_MAX:
-            raise SimulationDiverged(f"ball spin surface speed {spin:.3g} m/s > {BALL_SPEED_MAX:g} m/s at t={t:.3f} s")
+            raise SimulationDiverged(sanity.describe(sanity.BALL_SPIN, t, spin))
     name, speed = fastest_body if fastest_body is not None else ("trunk", float(np.linalg.norm(obs.base_linvel)))
-    if not math.isfinite(speed):
-        raise SimulationDiverged(f"non-finite velocity of body {name} at t={t:.3f} s")
-    if speed > BODY_SPEED_MAX:
-        raise SimulationDiverged(f"body {name} at {speed:.3g} m/s > {BODY_SPEED_MAX:g} m/s at t={t:.3f} s")
+    if not math.isfinite(speed) or speed > BODY_SPEED_MAX:
+        raise SimulationDiverged(sanity.describe(sanity.BODY_SPEED, t, speed, name))
 
 
 def check_engine(backend: Backend, t_from: float) -> None:
