@@ -9,6 +9,7 @@ from typing import Iterator
 
 import numpy as np
 
+from .backends.mjx_backend import BallPlacement
 from .core.gait import Plan
 from .kick_trial import PARKED_BALL, REST_SPEED, kick_window_end, metric_columns, planned_foot_speed, setup_kick
 from .results import NAN, TrialRow
@@ -47,11 +48,11 @@ def run_kick_cells(backend, sc: Scenario, cells, stamp: dict | None = None, chun
     for lo in range(0, len(cells), chunk):
         part = range(lo, min(lo + chunk, len(cells)))
         plans = Plan(*(np.stack(x) for x in zip(*[setups[i].plan for i in part])))
-        # (time, side, world offset, yaw 0: the offset is already in the world frame, kick-metrics window end)
-        place = (np.array([float(setups[i].plan.t0[setups[i].kick_step]) for i in part]),
-                 np.array([setups[i].side for i in part], np.int32),
-                 np.stack([ball_offset(setups[i])[:2] for i in part]), np.zeros(len(part)),
-                 np.array([kick_window_end(setups[i]) for i in part]))
+        # yaw 0: the offset is already in the world frame
+        place = BallPlacement(time=np.array([float(setups[i].plan.t0[setups[i].kick_step]) for i in part]),
+                              side=np.array([setups[i].side for i in part], np.int32),
+                              offset=np.stack([ball_offset(setups[i])[:2] for i in part]), yaw=np.zeros(len(part)),
+                              window_end=np.array([kick_window_end(setups[i]) for i in part]))
         t_wall = time.perf_counter()
         res = backend.simulate_batch(controller, plans, np.asarray(PARKED_BALL), duration, ball_place=place,
                                      chunk_size=len(part))
@@ -74,7 +75,7 @@ def _row(sc, backend_name, kick, cell, seed, su, res, j, wall, stamp, controller
     row = TrialRow(
         scenario=sc.name, backend=backend_name, case=kick.name, approach=kick.approach, placement=cell.placement,
         trial=cell.trial, seed=seed, ok=not bool(res.diverged[j]),
-        error="diverged: non-finite or exploding state" if res.diverged[j] else "", fell=bool(res.fell[j]),
+        error=f"diverged: {res.diverge_error(j)}" if res.diverged[j] else "", fell=bool(res.fell[j]),
         fall_time_s=float(res.fall_time[j]) if res.fell[j] else NAN, sim_time_s=sim, wall_time_s=wall,
         real_time_factor=sim / wall if wall > 0 else NAN, walked_s=float(res.fall_time[j]) if res.fell[j] else sim,
         distance_travelled_m=float(np.hypot(*trunk)), ball_x_b_m=su.x_b, ball_lateral_m=su.lateral,

@@ -356,9 +356,10 @@ def test_mjx_servo_torques_match_numpy():
         q = (q0 + RNG.uniform(-0.2, 0.2, N_JOINTS)).astype(mb.float_dtype)
         qd = RNG.uniform(-2.0, 2.0, N_JOINTS).astype(mb.float_dtype)
         q_ref = (q + RNG.uniform(-0.3, 0.3, N_JOINTS)).astype(mb.float_dtype)
-        d = d0.replace(qpos=d0.qpos.at[mb._qadr].set(q), qvel=d0.qvel.at[mb._dadr].set(qd))
+        mm = mb.mjx_model
+        d = d0.replace(qpos=d0.qpos.at[mm.qadr].set(q), qvel=d0.qvel.at[mm.dadr].set(qd))
         d1 = step(mb.mx, d, q_ref)[0]
-        got = np.asarray(d1.qfrc_applied)[mb._dadr]
+        got = np.asarray(d1.qfrc_applied)[mm.dadr]
         want = joint_torque(np, q_ref.astype(float), q.astype(float), qd.astype(float), sp)
         np.testing.assert_allclose(got, want, rtol=2e-4, atol=2e-3 * np.abs(want).max())
 

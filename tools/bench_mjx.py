@@ -75,8 +75,10 @@ def _kick_batch(path: str, n: int):
     pad = max(len(s.plan.t0) for s in sus)
     sus = [setup_kick(sc, k, ctrl, p, trial_seed(sc, ci, p, 0), pad_to=pad) for p in range(n)]
     plans = Plan(*(np.stack(x) for x in zip(*[s.plan for s in sus])))
-    place = (np.array([float(s.plan.t0[s.kick_step]) for s in sus]), np.array([s.side for s in sus], np.int32),
-             np.stack([ball_offset(s) for s in sus]))
+    from kickbench.backends.mjx_backend import BallPlacement
+    place = BallPlacement(time=np.array([float(s.plan.t0[s.kick_step]) for s in sus]),
+                          side=np.array([s.side for s in sus], np.int32),
+                          offset=np.stack([ball_offset(s)[:2] for s in sus]), yaw=np.zeros(n))
     return sc, ctrl, plans, place, sc.kick_gait.timeout_s, k
 
 

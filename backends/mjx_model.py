@@ -1,0 +1,190 @@
+"""MJX model building: the speed settings (`MjxOptions`), the model surgery they
+imply on the compiled MJCF, and the device model with the indices the loop reads
+(`MjxModel`, made by `build_model`).
+
+The model is built from the same MJCF as the CPU MuJoCo backend (core.mjcf) and
+put on the device with ``mujoco.mjx.put_model(impl="jax")``.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from ..core.mjcf import BALL_CONTACT_GEOMS, compile_scene
+from ..core.robot import JOINT_NAMES, Scene
+
+ROBOT_FLOOR_GEOMS_ALL = "all"
+ROBOT_FLOOR_GEOMS_FEET = "feet"
+FEET = ("l_foot_geom", "r_foot_geom")
+
+
+@dataclass(frozen=True)
+class MjxOptions:
+    """MJX speed settings. Defaults keep the physics that matters for walking and
+    kicking (see `settings()` for what each one does).
+
+    solver: "Newton" or "CG" (MJX has no PGS). Newton converges in a few
+        iterations for this 32-DOF model; CG needs more but each is cheaper.
+    iterations: maximum constraint-solver iterations (CPU reference: 50, with
+        early exit at tolerance 1e-8; in float32 under vmap the loop practically
+        always runs to this cap, so it is the main cost knob).
+    ls_iterations: maximum line-search iterations per solver iteration.
+    tolerance: solver tolerance (None: the MJCF default, 1e-8).
+    jacobian: "dense" (nv = 32: dense is what AUTO picks off TPU) or "sparse".
+    integrator: "Euler" (default) or "implicitfast" (the CPU reference's). With
+        no actuators and no fluid forces, MJX's implicitfast is exactly Euler with
+        implicit joint damping: both factorise M + h D once more per step.
+    eulerdamp: for "Euler" only: integrate the joint damping implicitly. Off by
+        default: the joint damping (0.05-0.1 N m s/rad) is tiny next to the servo's
+        kd, which every engine applies explicitly anyway (core.servo; 12 N m s/rad
+        on the legs), so explicit damping is just as stable, and it skips one
+        dense Cholesky factorisation per step. It also avoids a deadlock of jax's
+        CPU LAPACK kernels: implicitfast's (and eulerdamp's) Cholesky of M + h D
+        does not depend on the constraint solver, so XLA may run it concurrently
+        with the solver's batched Cholesky; on a 2-thread CPU pool both kernels
+        then wait forever for helper tasks in the same pool (seen with gdb:
+        both intra-op threads in CholeskyFactorization -> ParallelBatchMap ->
+        BlockingCounter::Wait, block_until_ready never returns).
+    robot_floor_geoms: "all" (as in the MJCF) or "feet": the trunk box and the
+        shank capsules stop colliding with the floor. They can only touch it
+        after the trunk origin dropped below FALL_HEIGHT (kneeling, lying), where
+        the outcome is already frozen; ball-shank pairs are kept. Removes 8 of
+        the 21 contact slots (32 of 124 constraint rows).
+    """
+
+    solver: str = "Newton"
+    iterations: int = 4
+    ls_iterations: int = 8
+    tolerance: float | None = None
+    jacobian: str = "dense"
+    integrator: str = "Euler"
+    eulerdamp: bool = False
+    robot_floor_geoms: str = ROBOT_FLOOR_GEOMS_ALL
+
+    def __post_init__(self):
+        if self.solver not in ("Newton", "CG"):
+            raise ValueError(f"MJX solver must be 'Newton' or 'CG', got {self.solver!r}")
+        if self.integrator not in ("implicitfast", "Euler"):
+            raise ValueError(f"MJX integrator must be 'implicitfast' or 'Euler', got {self.integrator!r}")
+        if self.jacobian not in ("dense", "sparse"):
+            raise ValueError(f"jacobian must be 'dense' or 'sparse', got {self.jacobian!r}")
+        if self.robot_floor_geoms not in (ROBOT_FLOOR_GEOMS_ALL, ROBOT_FLOOR_GEOMS_FEET):
+            raise ValueError(f"robot_floor_geoms must be 'all' or 'feet', got {self.robot_floor_geoms!r}")
+        if self.iterations < 1 or self.ls_iterations < 1:
+            raise ValueError("iterations and ls_iterations must be >= 1")
+
+    def settings(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+FAST = MjxOptions()  # the default set
+# The CPU reference's integrator and solver budget (slow; for checks).
+REFERENCE_LIKE = MjxOptions(iterations=50, ls_iterations=50, integrator="implicitfast")
+
+
+@dataclass(frozen=True, eq=False)
+class MjxModel:
+    """A scene compiled for MJX: the host MuJoCo model, its device copy and blank
+    data, and the state and geometry indices the closed loop reads."""
+
+    scene: Scene
+    options: MjxOptions
+    model: Any  # mujoco.MjModel, after the options' surgery
+    xml: str
+    mx: Any  # mjx.Model on `device`
+    dx0: Any  # mjx.Data on `device` (mjx.make_data)
+    device: Any
+    float_dtype: np.dtype  # the device data's (float32 unless jax_enable_x64)
+    qadr: np.ndarray  # (N_JOINTS,) qpos address of each joint, canonical order
+    dadr: np.ndarray  # (N_JOINTS,) dof address of each joint
+    root_q: int  # trunk free joint: qpos address (pos, quat) ...
+    root_d: int  # ... and dof address (linvel world, angvel body)
+    ball_q: int
+    ball_d: int
+    ball_body: int
+    floor: int  # geom ids
+    ball_geom: int
+    feet: np.ndarray  # (2,) foot geoms, left / right
+    touch_geoms: np.ndarray  # (4,) robot geoms whose ball contact counts, order BALL_CONTACT_GEOMS
+    robot_bodies: np.ndarray  # body ids of the robot (all but the world and the ball)
+    robot_roots: np.ndarray  # their root bodies (body_rootid)
+    body_names: tuple[str, ...]  # names of robot_bodies
+
+    @property
+    def timestep(self) -> float:
+        return float(self.model.opt.timestep)
+
+    def settings(self) -> dict[str, Any]:
+        """Every MJX setting that differs from / matters versus the CPU reference."""
+        import mujoco
+        m = self.model
+        s = self.options.settings()
+        s.update(
+            impl="jax",
+            device=str(self.device),
+            dtype=str(self.float_dtype),
+            timestep=float(m.opt.timestep),
+            cone="pyramidal" if m.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL else "elliptic",
+            tolerance=float(m.opt.tolerance),
+            ls_tolerance=float(m.opt.ls_tolerance),
+            disableflags=int(m.opt.disableflags),
+            ncon=int(self.dx0._impl.contact.dist.shape[0]),
+            nefc=int(self.dx0._impl.efc_J.shape[0]),
+            nv=int(m.nv),
+        )
+        return s
+
+
+def compile_model(scene: Scene, options: MjxOptions):
+    """(MjModel, xml) of `scene` with `options` applied: solver, iterations,
+    integrator in the MJCF; line-search iterations, tolerance, Jacobian, Euler
+    damping and the robot-floor contact pruning on the compiled model."""
+    import mujoco
+
+    o = options
+    m, xml = compile_scene(scene, solver=o.solver, iterations=o.iterations, integrator=o.integrator)
+    m.opt.ls_iterations = o.ls_iterations
+    if o.tolerance is not None:
+        m.opt.tolerance = o.tolerance
+    m.opt.jacobian = mujoco.mjtJacobian.mjJAC_DENSE if o.jacobian == "dense" else mujoco.mjtJacobian.mjJAC_SPARSE
+    if o.integrator == "Euler" and not o.eulerdamp:
+        m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_EULERDAMP)
+    if o.robot_floor_geoms == ROBOT_FLOOR_GEOMS_FEET:
+        for g in range(m.ngeom):
+            nm = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g)
+            if m.geom_contype[g] or m.geom_conaffinity[g]:
+                if nm not in ("floor", "ball", *FEET):
+                    m.geom_contype[g] = 0
+                    m.geom_conaffinity[g] = 0
+    return m, xml
+
+
+def build_model(scene: Scene, options: MjxOptions, device=None) -> MjxModel:
+    """Compile `scene` with `options` and put it on `device` (default: jax's first)."""
+    import jax
+    import mujoco
+    from mujoco import mjx
+
+    m, xml = compile_model(scene, options)
+    name2id = lambda t, n: mujoco.mj_name2id(m, t, n)  # noqa: E731
+    G, J, B = mujoco.mjtObj.mjOBJ_GEOM, mujoco.mjtObj.mjOBJ_JOINT, mujoco.mjtObj.mjOBJ_BODY
+    jid = [name2id(J, n) for n in JOINT_NAMES]
+    root, ball = name2id(J, "root"), name2id(J, "ball_root")
+    ball_body = name2id(B, "ball")
+    robot = np.array([i for i in range(1, m.nbody) if i not in (ball_body, name2id(B, "striker"))])
+    dev = device if device is not None else jax.devices()[0]
+    mx = mjx.put_model(m, device=dev, impl="jax")
+    dx0 = jax.device_put(mjx.make_data(mx), dev)
+    return MjxModel(
+        scene=scene, options=options, model=m, xml=xml, mx=mx, dx0=dx0, device=dev,
+        float_dtype=np.dtype(dx0.qpos.dtype),
+        qadr=np.array([m.jnt_qposadr[j] for j in jid]), dadr=np.array([m.jnt_dofadr[j] for j in jid]),
+        root_q=int(m.jnt_qposadr[root]), root_d=int(m.jnt_dofadr[root]),
+        ball_q=int(m.jnt_qposadr[ball]), ball_d=int(m.jnt_dofadr[ball]), ball_body=ball_body,
+        floor=name2id(G, "floor"), ball_geom=name2id(G, "ball"),
+        feet=np.array([name2id(G, n) for n in FEET]),
+        touch_geoms=np.array([name2id(G, n) for n in BALL_CONTACT_GEOMS]),
+        robot_bodies=robot, robot_roots=np.asarray(m.body_rootid[robot]),
+        body_names=tuple(mujoco.mj_id2name(m, B, int(i)) for i in robot))
