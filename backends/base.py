@@ -50,6 +50,10 @@ class Backend(ABC):
 
     name: ClassVar[str]
     extra: ClassVar[str]
+    # The case kinds of a scenario ([[walk]], [[kick]]) the backend runs; a scenario naming
+    # the backend with a case of another kind is refused when it is validated
+    # (kickbench.scenario, through registry.backend_cases).
+    cases: ClassVar[frozenset[str]] = frozenset({"walk", "kick"})
 
     def __init__(self) -> None:
         self.scene: Scene | None = None

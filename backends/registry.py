@@ -72,6 +72,20 @@ def fidelity(name: str) -> dict[str, str]:
     return dict(getattr(module, "FIDELITY", {}))
 
 
+def backend_cases(name: str) -> frozenset[str] | None:
+    """The case kinds ("walk", "kick") backend `name` runs (its class's `cases`), or None
+    when it is unknown or cannot be imported (running it then fails with the reason).
+    Imports the backend's module, not its engine (engines are imported lazily)."""
+    targets = _targets()
+    if name not in targets:
+        return None
+    try:
+        cls = _load(targets[name][0])
+    except Exception:  # an unavailable plug-in: refused, with its reason, when a run needs it
+        return None
+    return frozenset(getattr(cls, "cases", frozenset({"walk", "kick"})))
+
+
 def list_backends() -> list[BackendInfo]:
     return [backend_info(n) for n in _targets()]
 

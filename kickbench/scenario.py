@@ -128,6 +128,29 @@ def load(path: str | Path) -> Scenario:
     return parse(data, str(path))
 
 
+def check_backend_cases(path: str, backends, walks, kicks) -> None:
+    """Refuse a backend that cannot run a kind of case the scenario has (its `cases`:
+    MJX runs [[kick]] cases only)."""
+    from .backends.registry import backend_cases
+
+    for kind, cases in (("walk", walks), ("kick", kicks)):
+        if not cases:
+            continue
+        for b in backends:
+            runs = backend_cases(b)
+            if runs is not None and kind not in runs:
+                only = " and ".join(f"[[{k}]]" for k in sorted(runs)) or "no"
+                raise ScenarioError(
+                    f"{path}: key 'scenario.backends' = {b!r}: backend {b!r} runs {only} cases only, and the "
+                    f"scenario has [[{kind}]] cases ({', '.join(c.name for c in cases)}): run those on one of "
+                    f"{', '.join(n for n in sorted(_backend_names()) if kind in (backend_cases(n) or ()))}")
+
+
+def _backend_names():
+    from .backends.registry import _targets
+    return _targets()
+
+
 def parse(data: dict, path: str = "<scenario>") -> Scenario:
     from .backends.registry import _targets  # names only; engines are not imported
 
@@ -220,6 +243,7 @@ def parse(data: dict, path: str = "<scenario>") -> Scenario:
     dup = {n for n in names if names.count(n) > 1}
     if dup:
         raise ScenarioError(f"{path}: duplicate case name {sorted(dup)[0]!r} in [[walk]]/[[kick]]: names must be unique")
+    check_backend_cases(path, backends, walks, kicks)
     return Scenario(path=path, name=name, description=description, backends=tuple(backends), trials=trials,
                     seed=seed, timestep=timestep, robot=robot, gait=gait, ball=ball, turf=turf, walks=tuple(walks),
                     kicks=tuple(kicks), placements=placements, kick_gait=kick_gait)
