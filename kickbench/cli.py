@@ -74,11 +74,11 @@ def cmd_run(args) -> int:
         if not info.available:
             print(f"error: backend {b!r} is unavailable: {info.version}", file=sys.stderr)
             return 2
-    from .runner import _is_batched
-    batched = [b for b in backends if _is_batched(b)]
-    if batched and sc.walks:
-        print(f"error: {sc.path}: backend {batched[0]!r} batches kick trials only, and the scenario has [[walk]] "
-              f"cases ({', '.join(w.name for w in sc.walks)}): run walks on a CPU backend", file=sys.stderr)
+    from .scenario import check_backend_cases
+    try:  # the same check the scenario's own backends list gets, for --backend overrides
+        check_backend_cases(sc.path, backends, sc.walks, sc.kicks)
+    except ScenarioError as e:
+        print(f"error: {e}", file=sys.stderr)
         return 2
     if args.timeout is not None:
         if not sc.kicks or sc.kick_gait is None:

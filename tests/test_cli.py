@@ -85,5 +85,5 @@ def test_walks_on_a_batched_backend_are_a_clear_error(tmp_path, capsys):
     out = tmp_path / "o"
     assert main(["run", str(walk), "--backend", "mjx", "--out", str(out)]) == 2
     err = capsys.readouterr().err
-    assert "batches kick trials only" in err and "in_place" in err and str(walk) in err
+    assert "runs [[kick]] cases only" in err and "in_place" in err and str(walk) in err
     assert not out.exists()
