@@ -80,6 +80,27 @@ def cmd_run(args) -> int:
         print(f"error: {sc.path}: backend {batched[0]!r} batches kick trials only, and the scenario has [[walk]] "
               f"cases ({', '.join(w.name for w in sc.walks)}): run walks on a CPU backend", file=sys.stderr)
         return 2
+    local_cluster = None
+    if args.scheduler is not None and args.cluster is not None:
+        print("error: --scheduler uses a running Dask cluster, --cluster local:N starts one: give one of the two",
+              file=sys.stderr)
+        return 2
+    if args.scheduler is not None or args.cluster is not None:
+        flag = "--scheduler" if args.scheduler is not None else "--cluster"
+        if batched:
+            print(f"error: {flag}: backend {batched[0]!r} batches trials on this host's accelerator and runs "
+                  "locally: leave {flag} out for it (CPU backends only on Dask)".replace("{flag}", flag), file=sys.stderr)
+            return 2
+        if args.cluster is not None:
+            from .cluster import ClusterError, parse_cluster
+            try:
+                local_cluster = parse_cluster(args.cluster)
+            except ClusterError as e:
+                print(f"error: {e}", file=sys.stderr)
+                return 2
+        elif "://" not in args.scheduler and not args.scheduler.strip():
+            print("error: --scheduler: expected an address such as tcp://HOST:8786", file=sys.stderr)
+            return 2
     if args.timeout is not None:
         if not sc.kicks or sc.kick_gait is None:
             print(f"error: --timeout: {sc.path} has no kick trials ([kick_gait] timeout_s)", file=sys.stderr)
@@ -91,7 +112,8 @@ def cmd_run(args) -> int:
     from .runner import RunInterrupted
     try:
         rows = run(sc, backends, trials, args.jobs, out, progress=not args.quiet, rerun=args.rerun,
-                   rerun_failed=args.rerun_failed, append_new=args.append_new)
+                   rerun_failed=args.rerun_failed, append_new=args.append_new, scheduler=args.scheduler,
+                   local_cluster=local_cluster)
     except ResultsError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -162,6 +184,11 @@ def main(argv: list[str] | None = None) -> int:
                    help="accept an --out of another scenario content (e.g. a case added): keep its rows as they are "
                         "and run only the trials not on disk; the file then mixes scenario versions (a warning, "
                         "run.json's content_hashes, the report's top say so)")
+    r.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run every trial on this running Dask cluster, e.g. tcp://HOST:8786 (kickbench[dask]; "
+                        "CPU backends; docs/cluster.md)")
+    r.add_argument("--cluster", metavar="local[:N]",
+                   help="start a Dask LocalCluster of N worker processes (default: all cores) and run on it")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=cmd_run)
     sub.add_parser("backends", help="list backends, their state and engine version").set_defaults(func=cmd_backends)

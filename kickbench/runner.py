@@ -309,7 +309,7 @@ def engine_fidelity(backends: list[str]) -> dict[str, dict[str, str]]:
 
 def run(sc: Scenario, backends: list[str], trials: int, jobs: int, out_dir: Path | None,
         progress: bool = True, rerun: bool = False, rerun_failed: bool = False, append_new: bool = False,
-        warn=None) -> list[TrialRow]:
+        warn=None, scheduler: str | None = None, local_cluster: int | None = None) -> list[TrialRow]:
     """Run the matrix. With `out_dir`, rows already in trials.csv are skipped
     (resume) and every new row is appended the moment its trial ends. A trials.csv
     of another run (results.check_resume: scenario content in run.json and in each
@@ -319,11 +319,18 @@ def run(sc: Scenario, backends: list[str], trials: int, jobs: int, out_dir: Path
     are kept as they are, only the cells not on disk run, run.json records every
     content hash in the file). `rerun_failed`: rows with ok=false among this run's
     cells are removed from trials.csv (an atomic rewrite) and run again. `warn(line)`
-    gets the warning when the file mixes scenario versions (default: stderr)."""
+    gets the warning when the file mixes scenario versions (default: stderr).
+    `scheduler` (a Dask scheduler's address) or `local_cluster` (N: a LocalCluster of N
+    worker processes) runs every trial on Dask (kickbench.cluster) instead of local
+    processes; batching backends (MJX) are refused there (ValueError)."""
     import sys
-    from tqdm import tqdm
 
     warn = warn or (lambda line: print(line, file=sys.stderr))
+    if scheduler is not None or local_cluster is not None:
+        batching_names = [b for b in backends if _is_batched(b)]
+        if batching_names:
+            raise ValueError(f"backend {batching_names[0]!r} batches trials on this host's accelerator: "
+                             "--scheduler / --cluster run CPU backends only")
     cells = cells_for(sc, backends, trials)
     done: dict[tuple, TrialRow] = {}
     csv_path = None
@@ -366,12 +373,36 @@ def run(sc: Scenario, backends: list[str], trials: int, jobs: int, out_dir: Path
                  f"{this_hash.split(':', 1)[-1][:12]} (run.json content_hashes records each; "
                  "kickbench report says so at its top; --rerun starts over)")
     todo = [c for c in cells if c.key() not in done]
+    with _maybe_cluster(scheduler, local_cluster) as client:
+        return _run(sc, backends, trials, jobs, out_dir, progress, rerun_failed, cells, done, csv_path, engines,
+                    scenario, this_hash, resume, dropped, others, todo, client, scheduler)
+
+
+def _maybe_cluster(scheduler, local_cluster):
+    from contextlib import nullcontext
+    if scheduler is None and local_cluster is None:
+        return nullcontext(None)
+    from .cluster import connect
+    return connect(scheduler, local_cluster)
+
+
+def _run(sc, backends, trials, jobs, out_dir, progress, rerun_failed, cells, done, csv_path, engines, scenario,
+         this_hash, resume, dropped, others, todo, client, scheduler) -> list[TrialRow]:
+    from tqdm import tqdm
+    cluster_meta = None
+    if client is not None:
+        from .cluster import check_workers
+        reported = check_workers(client, backends, kickbench_version(), engines)
+        cluster_meta = dict(scheduler=client.scheduler.address, kind="scheduler" if scheduler else "local",
+                            workers=reported)
     started = time.time()
     meta = dict(scenario=scenario, content_hash=this_hash, kickbench_version=kickbench_version(),
                 backends=backends, trials=trials, jobs=jobs, commit=git_commit(),
                 engines=engines, fidelity=engine_fidelity(backends), host=host_info(),
                 started=started, cells=len(cells),
                 resumed=len(cells) - len(todo))
+    if cluster_meta is not None:
+        meta["dask"] = cluster_meta
     if others:  # --append-new (now or before): the file mixes scenario versions
         meta.update(content_hashes=[*sorted(others), this_hash],
                     previous_scenarios={h: v for h, v in resume.previous_scenarios.items() if h in others})
@@ -415,7 +446,12 @@ def run(sc: Scenario, backends: list[str], trials: int, jobs: int, out_dir: Path
                     break
             if stop.requested:
                 break
-        if todo and jobs == 1:
+        if todo and client is not None:
+            from .cluster import run_on_cluster
+            run_on_cluster(client, sc, todo, stamp, finish, stop,
+                           dict(kickbench=meta["kickbench_version"], engines={b: engines[b] for b in backends}),
+                           WINDOW_PER_JOB)
+        elif todo and jobs == 1:
             for c in todo:
                 if stop.requested:
                     break
