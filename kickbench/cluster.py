@@ -115,24 +115,27 @@ def _trial(sc, cell, stamp, expect: dict, stop_name: str):
         mine = _MINE[tuple(sorted(expect["engines"]))] = worker_versions(sorted(expect["engines"]))
     if mine["kickbench"] != expect["kickbench"] or any(mine["engines"].get(b) != v for b, v in expect["engines"].items()):
         return ("mismatch", mine)
-    from distributed import Event
-    if Event(stop_name).is_set():
+    if stop_name in _STOPPED:
         return None
     return runner.run_cell(sc, cell, stamp)
 
 
 _MINE: dict = {}  # in a worker: its versions, once per set of backends
+_STOPPED: set = set()  # in a worker: the runs that asked to stop (client.run(_stop_run, name) on each worker)
+
+
+def _stop_run(name: str) -> None:
+    _STOPPED.add(name)
 
 
 def run_on_cluster(client, sc, todo: list, stamp: dict, finish, stop, expect: dict, window_per_thread: int) -> None:
     """Run `todo` (runner.Cell) on the cluster, at most `window_per_thread` x (worker
     threads) in flight; `finish(row)` in this process for each row, in the order
-    they finish. A stop request starts nothing more (the workers see a dask Event)
+    they finish. A stop request starts nothing more (client.run tells each worker)
     and waits for the running trials; a second one cancels them. Each cell gives one
     row, whatever the retries."""
     distributed = _import_distributed()
     stop_name = f"kickbench-stop-{uuid.uuid4().hex}"
-    stop_event = distributed.Event(stop_name, client=client)
     queue = list(enumerate(todo))[::-1]  # popped from the end: todo's order
     pending: dict = {}
     seen: set[int] = set()
@@ -154,7 +157,10 @@ def run_on_cluster(client, sc, todo: list, stamp: dict, finish, stop, expect: di
         while queue or pending:
             if stop.requested and not stopping:
                 stopping = True
-                stop_event.set()
+                try:  # every worker: start nothing more of this run (no round trip per trial)
+                    client.run(_stop_run, stop_name)
+                except Exception:  # noqa: BLE001 - a worker gone meanwhile: its trials are cancelled below
+                    pass
                 if stop.count > 1:
                     break
             if stop.count > 1:
@@ -200,11 +206,10 @@ def run_on_cluster(client, sc, todo: list, stamp: dict, finish, stop, expect: di
     finally:
         left = list(pending)
         if left:
-            client.cancel(left, force=True)
-        try:
-            stop_event.clear()
-        except Exception:  # noqa: BLE001 - the scheduler may be gone
-            pass
+            try:
+                client.cancel(left, force=True)
+            except Exception:  # noqa: BLE001 - the scheduler may be gone
+                pass
 
 
 def _failed_row(sc, cell, stamp, error: str):
