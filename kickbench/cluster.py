@@ -67,8 +67,22 @@ def connect(scheduler: str | None, local_workers: int | None) -> Iterator:
     cluster = None
     try:
         if scheduler is None:
-            cluster = distributed.LocalCluster(n_workers=local_workers, threads_per_worker=1, processes=True,
-                                               dashboard_address=None, silence_logs=logging.ERROR)
+            import dask
+            # a trial is one busy Python thread: the workers' statistical profiler (a stack sample
+            # every 10 ms) only takes CPU from it (workers started by hand: docs/cluster.md)
+            dask.config.set({"distributed.worker.profile.enabled": False})
+            # The worker processes start with SIGINT ignored (inherited): a terminal's Ctrl-C reaches
+            # the whole process group, and the client decides (as the local pool's workers do).
+            import signal
+            import threading
+            main = threading.current_thread() is threading.main_thread()
+            old = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+            try:
+                cluster = distributed.LocalCluster(n_workers=local_workers, threads_per_worker=1, processes=True,
+                                                   dashboard_address=None, silence_logs=logging.ERROR)
+            finally:
+                if main:
+                    signal.signal(signal.SIGINT, old)
             client = distributed.Client(cluster)
         else:
             try:
@@ -142,9 +156,18 @@ def run_on_cluster(client, sc, todo: list, stamp: dict, finish, stop, expect: di
     ac = distributed.as_completed()
     stopping = False
 
+    no_workers_since = [None]
+
     def window() -> int:
-        threads = sum(client.nthreads().values()) or 1
-        return window_per_thread * threads
+        threads = sum(client.nthreads().values())
+        if threads:
+            no_workers_since[0] = None
+        elif no_workers_since[0] is None:
+            no_workers_since[0] = time.monotonic()
+        elif time.monotonic() - no_workers_since[0] > WAIT_FOR_WORKERS_S:  # never a hang
+            raise ClusterError(f"the cluster has had no worker for {WAIT_FOR_WORKERS_S:.0f} s: the rows so far are "
+                               "kept; run the same command again (with workers) to resume")
+        return window_per_thread * max(threads, 1)
 
     def submit(i, c):
         f = client.submit(_trial, sc, c, stamp, expect, stop_name, pure=False, retries=1,

@@ -226,3 +226,34 @@ def test_a_default_run_never_imports_dask(tmp_path):
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stderr
     assert p.stdout.strip().splitlines()[-1] == "[]"
+
+
+def test_ctrl_c_on_a_local_cluster_keeps_the_rows(tmp_path):
+    """SIGINT to the whole process group (a terminal's Ctrl-C: the LocalCluster's workers
+    get it too): exit 130, the finished rows kept and none twice, run.json interrupted,
+    one line saying how to resume."""
+    pytest.importorskip("distributed")
+    sc = _scenario(tmp_path, trials=8, timeout=5.0)
+    out = tmp_path / "out"
+    proc = subprocess.Popen(_cmd(sc, out, "--cluster", "local:2"), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)
+    try:
+        deadline = time.time() + 90
+        while time.time() < deadline and proc.poll() is None:
+            if (out / "trials.csv").exists() and len(read_rows(out / "trials.csv")) >= 1:
+                break
+            time.sleep(0.02)
+        os.killpg(proc.pid, signal.SIGINT)
+        t0 = time.time()
+        _, err = proc.communicate(timeout=30)
+        assert time.time() - t0 < 15
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 130, err
+    rows = read_rows(out / "trials.csv")
+    assert 1 <= len(rows) < 8 and all(r.ok for r in rows), [r.error for r in rows]
+    _comparable(rows)  # none twice
+    assert json.loads((out / "run.json").read_text())["status"] == "interrupted"
+    assert "resume with:" in err.strip().splitlines()[-1]
