@@ -38,13 +38,13 @@ def parse_cluster(spec: str) -> int:
     return int(n) if n else (os.cpu_count() or 1)
 
 
-def worker_versions(backends: list[str]) -> dict:
+def worker_versions(backends: list[str], engine_versions) -> dict:
     """What a worker reports (run on each worker by client.run): its kickbench and engine
-    versions, which must equal the client's, and where it runs."""
+    versions (`engine_versions`: kickbench.runner's, passed in: this module imports no
+    runner), which must equal the client's, and where it runs."""
     import os
     import platform
     from .results import kickbench_version
-    from .runner import engine_versions
     return dict(kickbench=kickbench_version(), engines=engine_versions(backends), python=platform.python_version(),
                 node=platform.node(), pid=os.getpid())
 
@@ -104,10 +104,10 @@ def connect(scheduler: str | None, local_workers: int | None) -> Iterator:
             cluster.close()
 
 
-def check_workers(client, backends: list[str], kickbench: str, engines: dict[str, str]) -> dict:
+def check_workers(client, backends: list[str], kickbench: str, engines: dict[str, str], engine_versions) -> dict:
     """The versions every worker reports, {address: worker_versions()}; ClusterError when
     one differs from the client's kickbench or engine versions."""
-    reported = client.run(worker_versions, backends)
+    reported = client.run(worker_versions, backends, engine_versions)
     for addr, v in sorted(reported.items()):
         if v["kickbench"] != kickbench:
             raise ClusterError(f"worker {addr} ({v['node']}) runs kickbench {v['kickbench']}, this client "
@@ -119,19 +119,18 @@ def check_workers(client, backends: list[str], kickbench: str, engines: dict[str
     return reported
 
 
-def _trial(sc, cell, stamp, expect: dict, stop_name: str):
+def _trial(run_cell, engine_versions, sc, cell, stamp, expect: dict, stop_name: str):
     """One trial on a worker: None when the run is stopping (start nothing), a
     ('mismatch', versions) pair when this worker's versions differ from the client's
     (a worker that joined after the check), else the row."""
-    from . import runner
     mine = _MINE.get(tuple(sorted(expect["engines"])))
     if mine is None:
-        mine = _MINE[tuple(sorted(expect["engines"]))] = worker_versions(sorted(expect["engines"]))
+        mine = _MINE[tuple(sorted(expect["engines"]))] = worker_versions(sorted(expect["engines"]), engine_versions)
     if mine["kickbench"] != expect["kickbench"] or any(mine["engines"].get(b) != v for b, v in expect["engines"].items()):
         return ("mismatch", mine)
     if stop_name in _STOPPED:
         return None
-    return runner.run_cell(sc, cell, stamp)
+    return run_cell(sc, cell, stamp)
 
 
 _MINE: dict = {}  # in a worker: its versions, once per set of backends
@@ -142,12 +141,14 @@ def _stop_run(name: str) -> None:
     _STOPPED.add(name)
 
 
-def run_on_cluster(client, sc, todo: list, stamp: dict, finish, stop, expect: dict, window_per_thread: int) -> None:
+def run_on_cluster(client, sc, todo: list, stamp: dict, finish, stop, expect: dict, window_per_thread: int,
+                   run_cell, engine_versions, failed_row) -> None:
     """Run `todo` (runner.Cell) on the cluster, at most `window_per_thread` x (worker
     threads) in flight; `finish(row)` in this process for each row, in the order
     they finish. A stop request starts nothing more (client.run tells each worker)
     and waits for the running trials; a second one cancels them. Each cell gives one
-    row, whatever the retries."""
+    row, whatever the retries. `run_cell`, `engine_versions`, `failed_row(sc, cell, stamp,
+    error)`: kickbench.runner's, passed in (this module imports no runner)."""
     distributed = _import_distributed()
     stop_name = f"kickbench-stop-{uuid.uuid4().hex}"
     queue = list(enumerate(todo))[::-1]  # popped from the end: todo's order
@@ -170,7 +171,7 @@ def run_on_cluster(client, sc, todo: list, stamp: dict, finish, stop, expect: di
         return window_per_thread * max(threads, 1)
 
     def submit(i, c):
-        f = client.submit(_trial, sc, c, stamp, expect, stop_name, pure=False, retries=1,
+        f = client.submit(_trial, run_cell, engine_versions, sc, c, stamp, expect, stop_name, pure=False, retries=1,
                           key=f"kickbench-trial-{c.backend}-{c.case}-{c.placement}-{c.trial}-{uuid.uuid4().hex[:8]}")
         pending[f] = (i, c)
         ac.add(f)
@@ -210,9 +211,9 @@ def run_on_cluster(client, sc, todo: list, stamp: dict, finish, stop, expect: di
                     seen.add(i)
                     name = type(exc).__name__
                     if name == "KilledWorker":  # its workers died allowed-failures + 1 times
-                        finish(_failed_row(sc, c, stamp, f"WorkerDied: {name}: {exc}"))
+                        finish(failed_row(sc, c, stamp, f"WorkerDied: {name}: {exc}"))
                     else:
-                        finish(_failed_row(sc, c, stamp, f"{name}: {exc} (on a Dask worker, after one retry)"))
+                        finish(failed_row(sc, c, stamp, f"{name}: {exc} (on a Dask worker, after one retry)"))
                     continue
                 result = f.result()
                 if isinstance(result, tuple) and result and result[0] == "mismatch":
@@ -234,8 +235,3 @@ def run_on_cluster(client, sc, todo: list, stamp: dict, finish, stop, expect: di
             except Exception:  # noqa: BLE001 - the scheduler may be gone
                 pass
 
-
-def _failed_row(sc, cell, stamp, error: str):
-    from dataclasses import replace
-    from .runner import _worker_died_row
-    return replace(_worker_died_row(sc, cell, stamp, 0, None), error=error)

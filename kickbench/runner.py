@@ -213,6 +213,11 @@ def _worker_died_row(sc: Scenario, cell: Cell, stamp: dict | None, pid: int, cod
                     commit=(stamp or {}).get("commit", ""), scenario_hash=(stamp or {}).get("scenario_hash", ""))
 
 
+def _cluster_failed_row(sc: Scenario, cell: Cell, stamp: dict | None, error: str) -> TrialRow:
+    """A failed row for a trial a Dask cluster could not run (kickbench.cluster)."""
+    return replace(_worker_died_row(sc, cell, stamp, 0, None), error=error)
+
+
 def _run_pool(sc: Scenario, todo: list[Cell], jobs: int, stamp: dict, finish, stop: _Stop) -> None:
     """Run `todo` on `jobs` worker processes, at most WINDOW_PER_JOB x jobs cells in
     flight. A stop request (stop.requested) starts nothing more and waits for the
@@ -392,7 +397,7 @@ def _run(sc, backends, trials, jobs, out_dir, progress, rerun_failed, cells, don
     cluster_meta = None
     if client is not None:
         from .cluster import check_workers
-        reported = check_workers(client, backends, kickbench_version(), engines)
+        reported = check_workers(client, backends, kickbench_version(), engines, engine_versions)
         cluster_meta = dict(scheduler=client.scheduler.address, kind="scheduler" if scheduler else "local",
                             workers=reported)
     started = time.time()
@@ -450,7 +455,7 @@ def _run(sc, backends, trials, jobs, out_dir, progress, rerun_failed, cells, don
             from .cluster import run_on_cluster
             run_on_cluster(client, sc, todo, stamp, finish, stop,
                            dict(kickbench=meta["kickbench_version"], engines={b: engines[b] for b in backends}),
-                           WINDOW_PER_JOB)
+                           WINDOW_PER_JOB, run_cell, engine_versions, _cluster_failed_row)
         elif todo and jobs == 1:
             for c in todo:
                 if stop.requested:

@@ -188,11 +188,11 @@ def test_workers_of_another_version_are_refused(cluster):
     from kickbench.runner import engine_versions
     kb, engines = kickbench_version(), engine_versions(["mujoco"])
     with distributed.Client(cluster, timeout="30s") as c:
-        assert len(check_workers(c, ["mujoco"], kb, engines)) == 2
+        assert len(check_workers(c, ["mujoco"], kb, engines, engine_versions)) == 2
         with pytest.raises(ClusterError, match=f"runs kickbench {kb}, this client 9.9"):
-            check_workers(c, ["mujoco"], "9.9", engines)
+            check_workers(c, ["mujoco"], "9.9", engines, engine_versions)
         with pytest.raises(ClusterError, match="has mujoco .*, this client '0.0.1'"):
-            check_workers(c, ["mujoco"], kb, {"mujoco": "0.0.1"})
+            check_workers(c, ["mujoco"], kb, {"mujoco": "0.0.1"}, engine_versions)
 
 
 def test_local_cluster_rows_equal_the_default_path(tmp_path, local_rows):
