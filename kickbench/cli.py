@@ -87,6 +87,8 @@ def cmd_run(args) -> int:
         return 2
     if args.scheduler is not None or args.cluster is not None:
         flag = "--scheduler" if args.scheduler is not None else "--cluster"
+        from .runner import _is_batched
+        batched = [b for b in backends if _is_batched(b)]
         if batched:
             print(f"error: {flag}: backend {batched[0]!r} batches trials on this host's accelerator and runs "
                   "locally: leave {flag} out for it (CPU backends only on Dask)".replace("{flag}", flag), file=sys.stderr)
