@@ -20,6 +20,7 @@ import numpy as np  # noqa: E402
 from kickbench import physics_checks as pc  # noqa: E402
 from kickbench.backends.registry import backend_info, get_backend  # noqa: E402
 from kickbench.core.robot import Scene  # noqa: E402
+from kickbench.results import git_commit  # noqa: E402
 
 
 def engine_row(name: str, scene: Scene) -> dict:
@@ -108,6 +109,7 @@ def main():
     cost = {str(dt): kick_cost(dt) for dt in (scene.timestep, 2 * scene.timestep)}
     lines = [f"# Engine physics against the description (ball e = {scene.ball.restitution}, mu = {scene.turf.friction}, "
              f"timestep {scene.timestep} s)", "",
+             f"- commit `{git_commit()}`; engines: " + ", ".join(f"{r['engine']} {r['version']}" for r in rows), "",
              "| engine | e, 1 m drop, 20 impact phases | e at 0.3 / 0.5 / 1.5 m | contact (ms) | sliding mu_eff | hop (mm) |",
              "|---|---|---|---|---|---|"]
     for r in rows:
@@ -138,7 +140,7 @@ def main():
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "physics.md").write_text(text)
-    (out / "physics.json").write_text(json.dumps(dict(engines=rows, reference_inertia=ref, timestep_choice=choice,
+    (out / "physics.json").write_text(json.dumps(dict(commit=git_commit(), engines=rows, reference_inertia=ref, timestep_choice=choice,
                                                         kick_rtf=cost), indent=1))
 
 
