@@ -42,7 +42,7 @@ def rolling_resistance_floats(pos, vel, angvel, radius, mass, inertia, decel):
     """`rolling_resistance` for one ball on CPU, in Python floats: the same formula
     without numpy's per-call cost on 3-vectors (it runs at every physics step)."""
     vx, vy = float(vel[0]), float(vel[1])
-    wx, wy, wz = float(angvel[0]), float(angvel[1]), float(angvel[2])
+    wx, wy = float(angvel[0]), float(angvel[1])  # spin about z meets no rolling resistance
     if pos[2] > radius + CONTACT_SLACK:
         return (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
     speed = math.sqrt(vx * vx + vy * vy)

@@ -132,6 +132,15 @@ def cluster():
         _stop(procs)
 
 
+def _wait_first_row(proc, out: Path, timeout: float = 90.0) -> None:
+    """Until the run has written a row (or ended, or `timeout` s passed)."""
+    deadline = time.time() + timeout
+    while time.time() < deadline and proc.poll() is None:
+        if (out / "trials.csv").exists() and len(read_rows(out / "trials.csv")) >= 1:
+            return
+        time.sleep(0.02)
+
+
 def _worker_pids(addr: str) -> dict:
     import distributed
     with distributed.Client(addr, timeout="30s") as c:
@@ -162,11 +171,7 @@ def test_a_sigkilled_worker_loses_and_duplicates_no_trial(tmp_path, cluster, loc
     proc = subprocess.Popen(_cmd(sc, out, "--scheduler", cluster), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, start_new_session=True)
     try:
-        deadline = time.time() + 90
-        while time.time() < deadline and proc.poll() is None:
-            if (out / "trials.csv").exists() and len(read_rows(out / "trials.csv")) >= 1:
-                break
-            time.sleep(0.02)
+        _wait_first_row(proc, out)
         assert proc.poll() is None, "the run ended before a worker could be killed"
         os.kill(sorted(pids.values())[0], signal.SIGKILL)  # mid-trial: both workers are busy (6 trials, 2 workers)
         _, err = proc.communicate(timeout=120)
@@ -238,11 +243,7 @@ def test_ctrl_c_on_a_local_cluster_keeps_the_rows(tmp_path):
     proc = subprocess.Popen(_cmd(sc, out, "--cluster", "local:2"), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, start_new_session=True)
     try:
-        deadline = time.time() + 90
-        while time.time() < deadline and proc.poll() is None:
-            if (out / "trials.csv").exists() and len(read_rows(out / "trials.csv")) >= 1:
-                break
-            time.sleep(0.02)
+        _wait_first_row(proc, out)
         os.killpg(proc.pid, signal.SIGINT)
         t0 = time.time()
         _, err = proc.communicate(timeout=30)
