@@ -132,12 +132,6 @@ def plan_steps(n_steps: int, velocity: Sequence[float] = (0.0, 0.0, 0.0),
         kick_param=np.stack([r["kp"] for r in rows]))
 
 
-def plan_end_time(plan: Plan) -> float:
-    """Time the last real (unpadded) step ends."""
-    real = plan.dur < 1e5
-    return float((plan.t0 + plan.dur)[real].max())
-
-
 # --- Per-tick evaluation (xp) ---------------------------------------------------
 def step_index(xp, plan: Plan, t):
     return clip(xp, xp.searchsorted(plan.t0, t, side="right") - 1, 0, plan.t0.shape[0] - 1)

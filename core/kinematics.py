@@ -92,10 +92,6 @@ def leg_ik(xp, ankle, r_foot, thigh: float = THIGH, shank: float = SHANK):
     return q, c <= reach * (1.0 + 1e-9)
 
 
-def sole_from_ankle(xp, ankle, r_foot):
-    return ankle + r_foot @ xp.asarray([0.0, 0.0, -ANKLE_TO_SOLE])
-
-
 # --- Whole-body FK (numpy, for planning constants and model checks) ----------
 def _axis_rot(axis, angle: float) -> np.ndarray:
     axis = np.asarray(axis, float)

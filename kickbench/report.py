@@ -13,31 +13,49 @@ from .core.turf import rolling_distance
 from .paper_table import LABEL, PAPER, PAPER_RATIO
 from .plots import distance_budget_plot
 from .results import ResultsError, TrialRow, read_rows_strict
+from .tables import markdown
 
 APPROACHES = ("waveform", "max_impulse")
 
 
-def wilson(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
-    """95 % Wilson score interval of a proportion k / n."""
+def wilson(k: int, n: int) -> tuple[float, float]:
+    """95 % Wilson score interval of a proportion k / n (scipy.stats.binomtest)."""
     if n == 0:
         return (math.nan, math.nan)
-    p = k / n
-    den = 1 + z * z / n
-    centre = (p + z * z / (2 * n)) / den
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return (max(0.0, centre - half), min(1.0, centre + half))
+    from scipy.stats import binomtest
+    ci = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
+    return (float(ci.low), float(ci.high))
+
+
+def _ratio_of_means(a, b, axis=-1):
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.mean(a, axis=axis) / np.mean(b, axis=axis)
 
 
 def bootstrap_ratio(a: np.ndarray, b: np.ndarray, n: int = 5000, seed: int = 0) -> tuple[float, float, float]:
-    """Ratio of means a / b with a 95 % percentile bootstrap interval (seeded)."""
+    """Ratio of means a / b with a 95 % bootstrap interval (scipy.stats.bootstrap, BCa,
+    the two samples resampled independently, seeded). Where BCa is undefined (constant
+    samples: no jackknife spread) the percentile interval; a sample of one trial has none
+    (nan)."""
+    import warnings
+
+    from scipy.stats import bootstrap
+    a, b = np.asarray(a, float), np.asarray(b, float)
     if len(a) == 0 or len(b) == 0 or b.mean() == 0:
         return (math.nan, math.nan, math.nan)
-    rng = np.random.default_rng(seed)
-    ra = rng.choice(a, (n, len(a))).mean(axis=1)
-    rb = rng.choice(b, (n, len(b))).mean(axis=1)
-    ok = rb > 0
-    ratios = ra[ok] / rb[ok]
-    return (float(a.mean() / b.mean()), float(np.percentile(ratios, 2.5)), float(np.percentile(ratios, 97.5)))
+    r = float(a.mean() / b.mean())
+    lo = hi = math.nan
+    if len(a) < 2 or len(b) < 2:  # scipy's bootstrap needs two observations per sample
+        return (r, lo, hi)
+    for method in ("BCa", "percentile"):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # degenerate data: BCa gives nan, the percentile method follows
+            ci = bootstrap((a, b), _ratio_of_means, n_resamples=n, confidence_level=0.95, method=method,
+                           vectorized=True, random_state=np.random.default_rng(seed)).confidence_interval
+        lo, hi = float(ci.low), float(ci.high)
+        if math.isfinite(lo) and math.isfinite(hi):
+            break
+    return (r, lo, hi)
 
 
 def _f(v, fmt=".2f"):
@@ -50,68 +68,66 @@ def _frame(rows: list[TrialRow]):
 
 
 def kick_table(df) -> list[str]:
-    lines = ["| backend | case | approach | N | mean / SD (m) | min | max | falls | fall rate (95 % CI) | missed | errors | "
-             "launch (m/s) | peak foot (m/s) | kick step (Hz) |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    header = ["backend", "case", "approach", "N", "mean / SD (m)", "min", "max", "falls", "fall rate (95 % CI)",
+              "missed", "errors", "launch (m/s)", "peak foot (m/s)", "kick step (Hz)"]
+    rows = []
     for (backend, case, approach), g in df.groupby(["backend", "case", "approach"], sort=True):
         ok = g[g.ok]
         d = ok.ball_distance_m.to_numpy(float)
         n = len(g)
         falls = int(g.fell.sum())
         lo, hi = wilson(falls, n)
-        lines.append(
-            f"| {backend} | {case} | {approach} | {n} | {_f(d.mean() if len(d) else math.nan)} / "
-            f"{_f(d.std(ddof=1) if len(d) > 1 else math.nan)} | {_f(d.min() if len(d) else math.nan)} | "
-            f"{_f(d.max() if len(d) else math.nan)} | {falls} | {falls / n:.0%} ({lo:.0%}–{hi:.0%}) | "
-            f"{int((~g.contact).sum())} | {int((~g.ok).sum())} | {_f(ok.launch_speed_mps.mean())} | "
-            f"{_f(ok.peak_foot_speed_mps.mean())} | {_f(ok.kick_step_hz.mean())} |")
-    return lines
+        rows.append([backend, case, approach, n,
+                     f"{_f(d.mean() if len(d) else math.nan)} / {_f(d.std(ddof=1) if len(d) > 1 else math.nan)}",
+                     _f(d.min() if len(d) else math.nan), _f(d.max() if len(d) else math.nan), falls,
+                     f"{falls / n:.0%} ({lo:.0%}–{hi:.0%})", int((~g.contact).sum()), int((~g.ok).sum()),
+                     _f(ok.launch_speed_mps.mean()), _f(ok.peak_foot_speed_mps.mean()), _f(ok.kick_step_hz.mean())])
+    return markdown(header, rows)
 
 
 def ratio_table(df) -> list[str]:
     """Each maximum-impulse case against the waveform rows of the same backend."""
-    lines = ["| backend | maximum-impulse case | mean (m) | mean waveform (m) | ratio | 95 % bootstrap CI | paper |",
-             "|---|---|---|---|---|---|---|"]
+    header = ["backend", "maximum-impulse case", "mean (m)", "mean waveform (m)", "ratio", "95 % bootstrap CI", "paper"]
+    rows = []
     for (backend, case), g in df[df.approach == "max_impulse"].groupby(["backend", "case"], sort=True):
         a = g[g.ok].ball_distance_m.to_numpy(float)
         b = df[(df.backend == backend) & (df.approach == "waveform") & df.ok].ball_distance_m.to_numpy(float)
         r, lo, hi = bootstrap_ratio(a, b)
-        lines.append(f"| {backend} | {case} | {_f(a.mean() if len(a) else math.nan)} | "
-                     f"{_f(b.mean() if len(b) else math.nan)} | {_f(r)} | {_f(lo)}–{_f(hi)} | {PAPER_RATIO:.2f} |")
-    return lines
+        rows.append([backend, case, _f(a.mean() if len(a) else math.nan), _f(b.mean() if len(b) else math.nan), _f(r),
+                     f"{_f(lo)}–{_f(hi)}", f"{PAPER_RATIO:.2f}"])
+    return markdown(header, rows)
 
 
 def paper_comparison(df) -> list[str]:
-    lines = ["| approach | source | N | mean / SD (m) | min | max | falls |", "|---|---|---|---|---|---|---|"]
+    rows = []
     for approach in APPROACHES:
         p = PAPER[approach]
-        lines.append(f"| {LABEL[approach]} | paper (MuJoCo, NimbRo-OP2X) | {p['n']} | {p['mean']:.2f} / {p['sd']:.2f} | "
-                     f"{p['min']:.2f} | {p['max']:.2f} | {p['falls']} |")
+        rows.append([LABEL[approach], "paper (MuJoCo, NimbRo-OP2X)", p["n"], f"{p['mean']:.2f} / {p['sd']:.2f}",
+                     f"{p['min']:.2f}", f"{p['max']:.2f}", p["falls"]])
         for (backend, case), g in df[df.approach == approach].groupby(["backend", "case"], sort=True):
             d = g[g.ok].ball_distance_m.to_numpy(float)
             if len(d) == 0:
                 continue
-            lines.append(f"| {LABEL[approach]} | kickbench {backend}, `{case}` | {len(g)} | {d.mean():.2f} / "
-                         f"{_f(d.std(ddof=1) if len(d) > 1 else math.nan)} | {d.min():.2f} | {d.max():.2f} | "
-                         f"{int(g.fell.sum())} |")
-    return lines
+            rows.append([LABEL[approach], f"kickbench {backend}, `{case}`", len(g),
+                         f"{d.mean():.2f} / {_f(d.std(ddof=1) if len(d) > 1 else math.nan)}", f"{d.min():.2f}",
+                         f"{d.max():.2f}", int(g.fell.sum())])
+    return markdown(["approach", "source", "N", "mean / SD (m)", "min", "max", "falls"], rows)
 
 
 def budget_table(df, decel: float) -> list[str]:
     """Where the distance goes: planned foot speed -> foot at contact -> ball after
     contact -> rolling -> distance, means per backend and case (kick_metrics)."""
-    lines = ["| backend | case | N | planned foot (m/s) | foot at contact (m/s) | ball after contact (m/s) | "
-             "spin ratio | rolling (m/s) | roll v^2/2a (m) | distance (m) | 2+ contacts |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    header = ["backend", "case", "N", "planned foot (m/s)", "foot at contact (m/s)", "ball after contact (m/s)",
+              "spin ratio", "rolling (m/s)", "roll v^2/2a (m)", "distance (m)", "2+ contacts"]
+    rows = []
     for (backend, case), g in df[df.ok].groupby(["backend", "case"], sort=True):
         roll = np.array([rolling_distance(v, decel) for v in g.rolling_speed_mps.astype(float)])
         mean = lambda col: _f(float(np.nanmean(g[col].astype(float))) if g[col].notna().any() else math.nan)  # noqa: E731
-        lines.append(f"| {backend} | {case} | {len(g)} | {mean('planned_foot_speed_mps')} | "
-                     f"{mean('foot_speed_at_contact_mps')} | {mean('ball_speed_after_contact_mps')} | "
-                     f"{mean('ball_spin_ratio_after_contact')} | {mean('rolling_speed_mps')} | "
-                     f"{_f(float(np.nanmean(roll)) if np.isfinite(roll).any() else math.nan)} | "
-                     f"{_f(g.ball_distance_m.mean())} | {int((g.ball_contacts >= 2).sum())} |")
-    return lines
+        rows.append([backend, case, len(g), mean("planned_foot_speed_mps"), mean("foot_speed_at_contact_mps"),
+                     mean("ball_speed_after_contact_mps"), mean("ball_spin_ratio_after_contact"),
+                     mean("rolling_speed_mps"), _f(float(np.nanmean(roll)) if np.isfinite(roll).any() else math.nan),
+                     _f(g.ball_distance_m.mean()), int((g.ball_contacts >= 2).sum())])
+    return markdown(header, rows)
 
 
 def rolling_deceleration(directory: Path) -> float:
@@ -134,21 +150,19 @@ BUDGET_NOTE = (
 
 
 def cost_table(df) -> list[str]:
-    lines = ["| backend | trials | wall time per trial (s) | simulated s per wall s |", "|---|---|---|---|"]
+    rows = []
     for backend, g in df.groupby("backend", sort=True):
         wall = g.wall_time_s.to_numpy(float)
         sim = g.sim_time_s.to_numpy(float)
-        lines.append(f"| {backend} | {len(g)} | {wall.mean():.2f} | {sim.sum() / max(wall.sum(), 1e-12):.1f} |")
-    return lines
+        rows.append([backend, len(g), f"{wall.mean():.2f}", f"{sim.sum() / max(wall.sum(), 1e-12):.1f}"])
+    return markdown(["backend", "trials", "wall time per trial (s)", "simulated s per wall s"], rows)
 
 
 def walk_table(df) -> list[str]:
-    lines = ["| backend | case | trials | walked (s) | travelled (m) | falls | real-time factor |",
-             "|---|---|---|---|---|---|---|"]
-    for (backend, case), g in df.groupby(["backend", "case"], sort=True):
-        lines.append(f"| {backend} | {case} | {len(g)} | {g.walked_s.mean():.1f} | {g.distance_travelled_m.mean():.2f} | "
-                     f"{int(g.fell.sum())} | {g.real_time_factor.mean():.1f} |")
-    return lines
+    rows = [[backend, case, len(g), f"{g.walked_s.mean():.1f}", f"{g.distance_travelled_m.mean():.2f}",
+             int(g.fell.sum()), f"{g.real_time_factor.mean():.1f}"]
+            for (backend, case), g in df.groupby(["backend", "case"], sort=True)]
+    return markdown(["backend", "case", "trials", "walked (s)", "travelled (m)", "falls", "real-time factor"], rows)
 
 
 # --- plots --------------------------------------------------------------------------
@@ -248,23 +262,21 @@ def settings_section(directory: Path, df) -> list[str]:
         if not settings:
             continue
         lines += [f"## {backend} settings", "", "From run.json (docs/backends.md and the backend's docs say what "
-                  "each one does).", "", "| setting | value |", "|---|---|",
-                  *(f"| {k} | {v} |" for k, v in settings.items()), ""]
+                  "each one does).", "", *markdown(["setting", "value"], [[k, v] for k, v in settings.items()]), ""]
     return lines
 
 def plan_table(df) -> list[str]:
     """Each maximum-impulse case's plan (the same on every backend) beside its measured
     kick step: the paper's f_g = 1 / t_k (Eq. 10) and the step with its double support."""
-    lines = ["| case | omega_k (rad/s) | alpha_k (rad/s^2) | theta_ext (rad) | knee_gain | t_k (s) | "
-             "f_g = 1 / t_k (Hz) | kick step incl. double support (Hz) | paper f_g |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    header = ["case", "omega_k (rad/s)", "alpha_k (rad/s^2)", "theta_ext (rad)", "knee_gain", "t_k (s)",
+              "f_g = 1 / t_k (Hz)", "kick step incl. double support (Hz)", "paper f_g"]
+    rows = []
     mi = df[df.approach == "max_impulse"]
     for case, g in mi.groupby("case", sort=True):
         m = g.mean(numeric_only=True)
-        lines.append(f"| {case} | {_f(m.omega_k, '.3f')} | {_f(m.alpha_k)} | {_f(m.theta_ext, '.3f')} | "
-                     f"{_f(m.knee_gain, '.3f')} | {_f(m.kick_duration_s, '.3f')} | {_f(1.0 / m.kick_duration_s)} | "
-                     f"{_f(m.kick_step_hz)} | 0.70 |")
-    return lines if len(mi) else []
+        rows.append([case, _f(m.omega_k, ".3f"), _f(m.alpha_k), _f(m.theta_ext, ".3f"), _f(m.knee_gain, ".3f"),
+                     _f(m.kick_duration_s, ".3f"), _f(1.0 / m.kick_duration_s), _f(m.kick_step_hz), "0.70"])
+    return markdown(header, rows) if len(mi) else []
 
 
 def run_robot(directory: Path) -> str:
@@ -298,8 +310,7 @@ def fidelity_section(directory: Path) -> list[str]:
         return ["Not recorded in run.json (a run older than the fidelity record); see docs/backends.md.", ""]
     lines = []
     for engine, items in fid.items():
-        lines += [f"**{engine}**", "", "| what | how |", "|---|---|",
-                  *(f"| {k} | {v} |" for k, v in items.items()), ""]
+        lines += [f"**{engine}**", "", *markdown(["what", "how"], [[k, v] for k, v in items.items()]), ""]
     return lines
 
 

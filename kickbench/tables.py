@@ -1,4 +1,5 @@
-"""Plain-text tables printed by `kickbench run`."""
+"""Plain-text tables printed by `kickbench run`, and the Markdown table writer of the
+report (kickbench.report)."""
 from __future__ import annotations
 
 import math
@@ -8,6 +9,15 @@ from .results import TrialRow
 
 def _f(v: float, fmt: str = ".2f") -> str:
     return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, fmt)
+
+
+def markdown(header: list[str], rows: list[list]) -> list[str]:
+    """A Markdown table, one line per list item: pandas' DataFrame.to_markdown (tabulate),
+    the cells as given (already formatted: no number parsing, no padding, so a row reads
+    `| a | b |` as the report always wrote it)."""
+    import pandas as pd
+    frame = pd.DataFrame([[str(v) for v in r] for r in rows], columns=list(header), dtype=object)
+    return frame.to_markdown(index=False, disable_numparse=True, stralign=None, numalign=None).splitlines()
 
 
 def walk_table(rows: list[TrialRow]) -> str:
