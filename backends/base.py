@@ -3,18 +3,39 @@
 A backend sees only core's engine-neutral description (`Scene`) and exchanges
 engine-neutral arrays in the canonical joint order `core.robot.JOINT_NAMES`.
 The controller never sees engine indices.
+
+The contract, in full (docs/backends.md, "Adding one"):
+
+- `Backend` (the ABC): what every engine implements and what the conformance suite
+  (`kickbench.testing`) calls: `engine_version`, `build`, `reset`, `place_ball`,
+  `joint_state`, `ball_state`, `step`, `observe`, `total_mass`, `ball_mass`; with
+  shared defaults for `run_servo`, `turf_wrench`, `timestep`, `fastest_body`,
+  `engine_warnings`, `striker_state` (raises: no striker) and `close`. Class
+  attributes: `name`, `extra`, `cases`.
+- Options: the constructor's keyword parameters whose default is a bool, int, float or
+  str (`Backend.option_spec`) are the backend's options, set from a scenario's
+  `[backend.<name>]` table or `kickbench run --backend-option`.
+- Optional capabilities, as runtime-checkable protocols: `BatchedBackend` (runs many
+  kick trials in one call; the runner gives it every kick cell) and `SettingsBackend`
+  (speed/accuracy settings the run records in run.json and every report prints).
+  `capabilities(backend)` names those a backend has.
 """
 from __future__ import annotations
 
+import inspect
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from typing import ClassVar, NamedTuple
+from typing import TYPE_CHECKING, Any, ClassVar, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
 from ..core import turf
 from ..core.robot import N_JOINTS, Scene
 from ..core.servo import ServoHold, ServoParams
+
+if TYPE_CHECKING:
+    from ..core.controller import Controller
+    from ..core.gait import Plan
 
 
 @dataclass(frozen=True)
@@ -44,9 +65,36 @@ class Observation(NamedTuple):
     foot_contact: np.ndarray  # (2,) bool, left/right foot touches the floor
 
 
+@dataclass(frozen=True)
+class BackendOption:
+    """One constructor option of a backend: its keyword, type and default."""
+
+    name: str
+    type: type  # bool, int, float or str
+    default: Any
+
+    def accepts(self, value: Any) -> bool:
+        if self.type is float:
+            return isinstance(value, (int, float)) and not isinstance(value, bool)
+        if self.type is int:
+            return isinstance(value, int) and not isinstance(value, bool)
+        return isinstance(value, self.type)
+
+    @property
+    def kind(self) -> str:
+        return {bool: "true or false", int: "an integer", float: "a number", str: "a string"}[self.type]
+
+    def describe(self) -> str:
+        return f"{self.name} ({self.kind}, default {self.default!r})"
+
+
+OPTION_TYPES = (bool, int, float, str)  # what a TOML scalar holds
+
+
 class Backend(ABC):
     """One physics engine. Subclasses set `name`, `extra` (the pip extra that
-    installs the engine) and implement the abstract methods."""
+    installs the engine) and implement the abstract methods. Options are keyword
+    parameters of the subclass's constructor (`option_spec`)."""
 
     name: ClassVar[str]
     extra: ClassVar[str]
@@ -57,6 +105,23 @@ class Backend(ABC):
 
     def __init__(self) -> None:
         self.scene: Scene | None = None
+
+    @classmethod
+    def option_spec(cls) -> dict[str, BackendOption]:
+        """The options a scenario's `[backend.<name>]` table (or `--backend-option`) may
+        set: the constructor's keyword parameters whose default is a bool, int, float or
+        str, typed by that default. A subclass may override this to declare others."""
+        try:
+            params = inspect.signature(cls.__init__).parameters.values()
+        except (TypeError, ValueError):  # pragma: no cover - a C-level __init__
+            return {}
+        out = {}
+        for p in params:
+            if p.name == "self" or p.kind not in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY):
+                continue
+            if type(p.default) in OPTION_TYPES:
+                out[p.name] = BackendOption(p.name, type(p.default), p.default)
+        return out
 
     @classmethod
     @abstractmethod
@@ -149,6 +214,49 @@ class Backend(ABC):
             tau = hold.torque(q, qd)
             f, m = self.turf_wrench()
             self.step(tau, f, m)
+
+
+# -- optional capabilities ---------------------------------------------------------
+@runtime_checkable
+class BatchedBackend(Protocol):
+    """A backend that runs many kick trials in one call (MJX). The runner hands it all of
+    a scenario's kick cells at once (kickbench.batch_kicks turns them into stacked plans
+    and ball placements) instead of one worker process per trial; it runs no walk cases
+    (its `cases`). `batched` is True; `chunk_size` trials go to the device per call."""
+
+    batched: bool
+    chunk_size: int
+
+    def simulate_batch(self, controller: "Controller", plans: "Plan", ball_pos, duration: float, *,
+                       ball_place: Any = None, chunk_size: int | None = None) -> Any:
+        """Every trial of the stacked `plans` for `duration` s; arrays per trial (MJX: BatchResult)."""
+        ...
+
+
+@runtime_checkable
+class SettingsBackend(Protocol):
+    """A backend with speed/accuracy settings worth recording: the runner writes
+    `settings()` to run.json's backend_settings and every report prints them."""
+
+    def settings(self) -> dict[str, Any]:
+        ...
+
+
+def is_batched(backend: Any) -> bool:
+    """Whether a backend class or instance batches trials: `batched` set True and a
+    `simulate_batch` method (a class cannot be checked against BatchedBackend, whose
+    chunk_size is an instance attribute)."""
+    return getattr(backend, "batched", False) is True and callable(getattr(backend, "simulate_batch", None))
+
+
+def capabilities(backend: Any) -> frozenset[str]:
+    """The optional capabilities of a backend instance: "batched", "settings"."""
+    found = set()
+    if is_batched(backend) and isinstance(backend, BatchedBackend):
+        found.add("batched")
+    if isinstance(backend, SettingsBackend):
+        found.add("settings")
+    return frozenset(found)
 
 
 assert N_JOINTS == 20

@@ -38,6 +38,44 @@ def resume_command(argv: list[str]) -> str:
     return shlex.join(head + [a for a in argv if a not in ("--rerun", "--rerun-failed")])
 
 
+def _option_value(text: str):
+    """A --backend-option value: a TOML scalar (10, 0.5, true, "x") when it reads as one,
+    else the text itself (PGS)."""
+    import tomllib
+    try:
+        value = tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+    return value if isinstance(value, (bool, int, float, str)) else text
+
+
+def backend_option_overrides(sc, backends: list[str], specs: list[str]):
+    """`sc` with the --backend-option BACKEND.KEY=VALUE (or KEY=VALUE when one backend
+    runs) settings merged over its [backend.<name>] tables, each checked against the
+    backend's constructor options (ValueError naming the option and what is allowed)."""
+    from .backends.registry import check_options
+    from .scenario import backend_options_tuple
+
+    merged = {b: sc.options_for(b) for b, _ in sc.backend_options}
+    for spec in specs:
+        key, eq, text = spec.partition("=")
+        if not eq or not key.strip():
+            raise ValueError(f"--backend-option {spec!r}: expected KEY=VALUE or BACKEND.KEY=VALUE")
+        name, dot, key = key.strip().rpartition(".")
+        if not dot:
+            if len(backends) != 1:
+                raise ValueError(f"--backend-option {spec!r}: this run has the backends {', '.join(backends)}: "
+                                 f"name one, BACKEND.{key}=VALUE")
+            name = backends[0]
+        elif name not in backends:
+            raise ValueError(f"--backend-option {spec!r}: backend {name!r} is not run here (the run's backends: "
+                             f"{', '.join(backends)})")
+        merged.setdefault(name, {})[key] = _option_value(text)
+    for name in list(merged):
+        merged[name] = check_options(name, merged[name], "--backend-option")
+    return dataclasses.replace(sc, backend_options=backend_options_tuple(merged))
+
+
 def cmd_run(args) -> int:
     from .backends.registry import BackendUnavailable, backend_info
     from .runner import run
@@ -80,6 +118,21 @@ def cmd_run(args) -> int:
     except ScenarioError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    if args.backend_option:
+        try:
+            sc = backend_option_overrides(sc, backends, args.backend_option)
+        except ValueError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+    from .backends.registry import get_backend
+    for b in backends:  # a constructor refusing an option's value: one line, before anything runs
+        if sc.options_for(b):
+            try:
+                get_backend(b, sc.options_for(b))
+            except (TypeError, ValueError) as e:
+                print(f"error: backend {b!r} refused its options {sc.options_for(b)} ([backend.{b}] in {sc.path}, "
+                      f"--backend-option): {e}", file=sys.stderr)
+                return 2
     local_cluster = None
     if args.scheduler is not None and args.cluster is not None:
         print("error: --scheduler uses a running Dask cluster, --cluster local:N starts one: give one of the two",
@@ -191,6 +244,10 @@ def main(argv: list[str] | None = None) -> int:
                         "CPU backends; docs/cluster.md)")
     r.add_argument("--cluster", metavar="local[:N]",
                    help="start a Dask LocalCluster of N worker processes (default: all cores) and run on it")
+    r.add_argument("--backend-option", action="append", metavar="[BACKEND.]KEY=VALUE",
+                   help="a backend constructor option (repeatable), over the scenario's [backend.<name>] table; "
+                        "BACKEND. may be left out when one backend runs; VALUE is read as TOML (10, 0.5, true), "
+                        "else as text. The options change rows: they are part of the scenario content (resume)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=cmd_run)
     sub.add_parser("backends", help="list backends, their state and engine version").set_defaults(func=cmd_backends)

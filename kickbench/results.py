@@ -356,13 +356,16 @@ def drop_rows(path: Path, keys: set[tuple]) -> int:
 # row: where the file is, its free text, how many trials and which backends run (adding
 # trials or a backend to a run resumes it).
 RESUME_EXCLUDED = ("path", "description", "trials", "backends")
+# Content that changes rows but is left out while empty, so scenarios without it keep the
+# hash they had before the field existed ([backend.<name>] options).
+OMITTED_WHEN_EMPTY = ("backend_options",)
 
 
 def scenario_content(scenario: dict) -> dict:
     """The parsed scenario (dataclasses.asdict, every default filled in) as canonical JSON
     values, less RESUME_EXCLUDED: what a row's numbers depend on."""
     plain = json.loads(json.dumps(scenario, default=_json_default))
-    return {k: v for k, v in plain.items() if k not in RESUME_EXCLUDED}
+    return {k: v for k, v in plain.items() if k not in RESUME_EXCLUDED and not (k in OMITTED_WHEN_EMPTY and not v)}
 
 
 def content_hash(scenario: dict) -> str:

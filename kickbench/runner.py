@@ -46,9 +46,10 @@ _BACKENDS: dict = {}
 def _backend(name: str, sc: Scenario):
     from .backends.registry import get_backend
     from .trials import scene_for
-    key = (name, sc.robot, sc.timestep, sc.ball, sc.turf)
+    options = sc.options_for(name)  # [backend.<name>] / --backend-option: the constructor's keywords
+    key = (name, sc.robot, sc.timestep, sc.ball, sc.turf, tuple(sorted(options.items())))
     if key not in _BACKENDS:
-        be = get_backend(name)
+        be = get_backend(name, options)
         be.build(scene_for(sc))
         _BACKENDS[key] = be
     return _BACKENDS[key]

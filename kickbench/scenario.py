@@ -62,6 +62,13 @@ class Scenario:
     kicks: tuple[KickApproach, ...] = ()  # kick approaches, see kickbench.kick_scenario
     placements: Placements | None = None
     kick_gait: KickGait | None = None
+    # [backend.<name>] tables: ((backend, ((option, value), ...)), ...), sorted, checked against
+    # each backend's constructor options (registry.check_options); passed to its constructor
+    backend_options: tuple[tuple[str, tuple[tuple[str, Any], ...]], ...] = ()
+
+    def options_for(self, backend: str) -> dict[str, Any]:
+        """The constructor options of `backend` ([backend.<name>], --backend-option)."""
+        return dict(next((o for b, o in self.backend_options if b == backend), ()))
 
 
 CONTROL_PERIOD = 0.01  # s: core.controller.ControllerConfig.dt, the period the physics steps must divide
@@ -233,6 +240,7 @@ def parse(data: dict, path: str = "<scenario>") -> Scenario:
         walks.append(Walk(wname, vel, duration, steps))
 
     kicks, placements, kick_gait = parse_kicks(root, data, path, robot, ball.radius)  # kick approaches and placements (their own keys)
+    backend_options = parse_backend_options(root.sub("backend"), known)
     root.done()
     for i, k in enumerate(kicks):  # kick_scenario reads the name; an empty one is refused here
         if not k.name.strip():
@@ -246,5 +254,34 @@ def parse(data: dict, path: str = "<scenario>") -> Scenario:
     check_backend_cases(path, backends, walks, kicks)
     return Scenario(path=path, name=name, description=description, backends=tuple(backends), trials=trials,
                     seed=seed, timestep=timestep, robot=robot, gait=gait, ball=ball, turf=turf, walks=tuple(walks),
-                    kicks=tuple(kicks), placements=placements, kick_gait=kick_gait)
+                    kicks=tuple(kicks), placements=placements, kick_gait=kick_gait, backend_options=backend_options)
+
+
+def _frozen(v):
+    return tuple(_frozen(x) for x in v) if isinstance(v, list) else v
+
+
+def backend_options_tuple(options: dict[str, dict[str, Any]]) -> tuple:
+    """Scenario.backend_options from {backend: {option: value}}: sorted, empty ones left out."""
+    return tuple((b, tuple(sorted((k, _frozen(v)) for k, v in o.items()))) for b, o in sorted(options.items()) if o)
+
+
+def parse_backend_options(table: _Table, known: list[str]) -> tuple:
+    """The [backend.<name>] tables: one per backend (any registered one, run or not), each
+    key an option of that backend's constructor (registry.check_options: an unknown key or a
+    value of the wrong type names the file, the key and the options the backend takes)."""
+    from .backends.registry import BackendOptionError, check_options
+
+    found = {}
+    for name, options in table.data.items():
+        table.seen.add(name)
+        if name not in known:
+            table.fail(f"backend.{name}", options, f"a table [backend.NAME] of a backend's options, NAME one of {known}")
+        if not isinstance(options, dict):
+            table.fail(f"backend.{name}", options, f"a table [backend.{name}] of {name!r}'s constructor options")
+        try:
+            found[name] = check_options(name, options, table.path)
+        except BackendOptionError as e:
+            raise ScenarioError(str(e)) from None
+    return backend_options_tuple(found)
 
