@@ -28,7 +28,7 @@ run: install
 	rm -rf results/$(DEFAULT_SCENARIO)
 	$(VENV)/bin/kickbench run scenarios/$(DEFAULT_SCENARIO).toml --backend mujoco --jobs $(JOBS) --out results/$(DEFAULT_SCENARIO)
 	-MUJOCO_GL=egl $(PY) tools/plot_kick.py --scenario scenarios/$(DEFAULT_SCENARIO).toml --out results/$(DEFAULT_SCENARIO)  # plots need EGL; the report goes on without them
-	$(VENV)/bin/kickbench report results/$(DEFAULT_SCENARIO)
+	MUJOCO_GL=egl $(VENV)/bin/kickbench report results/$(DEFAULT_SCENARIO) --gifs  # GIFs need EGL; without it a warning, the report goes on
 	rm -rf reports/$(DEFAULT_SCENARIO) && cp -r results/$(DEFAULT_SCENARIO) reports/$(DEFAULT_SCENARIO)
 
 test: install

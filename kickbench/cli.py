@@ -205,8 +205,67 @@ def cmd_scenarios(args) -> int:
     return 0
 
 
+def _size(text: str) -> tuple[int, int]:
+    w, x, h = text.lower().partition("x")
+    if not x or not w.isdigit() or not h.isdigit():
+        raise argparse.ArgumentTypeError(f"{text!r}: expected WIDTHxHEIGHT, e.g. 640x480")
+    return int(w), int(h)
+
+
+def cmd_render(args) -> int:
+    import os
+    os.environ.setdefault("MUJOCO_GL", "egl")  # before anything imports mujoco
+    from . import render
+    if not args.mp4 and not args.gif:
+        print("error: give --mp4 OUT.mp4 and/or --gif OUT.gif", file=sys.stderr)
+        return 2
+    try:
+        if args.mp4:
+            render.check_even(args.size, "--size")
+            render._imageio_ffmpeg()
+        trial = render.load_trial(Path(args.dir), args.case, args.trial, args.engine, args.placement)
+        render.check_rendering(trial.sc)  # EGL present? (one line if not, before simulating)
+        replay = render.resimulate(trial)
+        print(f"re-simulated {render.describe(replay)}")
+        for note in replay.notes:
+            print(f"warning: {note}", file=sys.stderr)
+        if args.mp4:
+            n = render.write_mp4(Path(args.mp4), render.render_frames(replay, args.fps, args.size, args.start, args.end),
+                                 args.fps, args.size)
+            print(f"wrote {args.mp4} ({n} frames at {args.fps:g} fps, {args.size[0]}x{args.size[1]})")
+        if args.gif:
+            n = render.write_gif(Path(args.gif), render.render_frames(replay, args.gif_fps, args.gif_size, args.start,
+                                                                      args.end), args.gif_fps,
+                                 comment=render.describe(replay))
+            mb = Path(args.gif).stat().st_size / 2**20
+            print(f"wrote {args.gif} ({n} frames at {args.gif_fps:g} fps, {args.gif_size[0]}x{args.gif_size[1]}, "
+                  f"{mb:.2f} MB)")
+            if mb > render.GIF_MAX_BYTES / 2**20:
+                print(f"warning: {args.gif} is over 2 MB: a shorter --start/--end, a smaller --gif-size or "
+                      "--gif-fps makes it smaller", file=sys.stderr)
+    except render.RenderError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
 def cmd_report(args) -> int:
     from .report import write_report
+    if args.gifs:
+        import os
+        os.environ.setdefault("MUJOCO_GL", "egl")
+        from .render import RenderError, RenderUnavailable, report_gifs
+        try:
+            report_gifs(Path(args.dir), log=lambda line: print(line, file=sys.stderr if line.startswith("warning") else
+                                                               sys.stdout))
+        except RenderUnavailable as e:  # the report goes on without them
+            print(f"warning: no GIFs: {e}", file=sys.stderr)
+        except RenderError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
     try:
         path = write_report(Path(args.dir), require_run_json=True)
     except (OSError, ValueError) as e:  # ResultsError is a ValueError: one line, exit 2
@@ -254,7 +313,35 @@ def main(argv: list[str] | None = None) -> int:
     sub.add_parser("scenarios", help="list the shipped scenarios").set_defaults(func=cmd_scenarios)
     rep = sub.add_parser("report", help="write DIR/report.md and plots from DIR/trials.csv")
     rep.add_argument("dir")
+    rep.add_argument("--gifs", action="store_true",
+                     help="first render DIR/kick_<case>.gif for each kick case (its first trial on the run's first "
+                          "backend, from 1 s before the kick step, 320x240 at 15 fps; see `kickbench render`), "
+                          "which the report embeds; without EGL a warning line, and the report is written anyway")
     rep.set_defaults(func=cmd_report)
+    ren = sub.add_parser(
+        "render", help="re-simulate one recorded kick trial and write it as an MP4 and/or GIF",
+        description="Re-simulate one kick trial of a results directory (the scenario from its run.json, the seed, "
+                    "case, placement and trial from its trials.csv row: the same experiment, its ball distance "
+                    "checked against the recorded one) and draw it offscreen with MuJoCo's renderer (MUJOCO_GL=egl), "
+                    "the camera following the ball. MuJoCo trials are re-simulated and drawn on MuJoCo; MJX trials "
+                    "are re-simulated on CPU MuJoCo with the same placement and seed; PyBullet and DART trials are "
+                    "re-simulated on their own engine, and the robot's joint angles, trunk pose and ball position "
+                    "recorded there are replayed in MuJoCo's renderer, on the model built from the same robot "
+                    "description. MP4: imageio-ffmpeg (pip install 'kickbench[render]'); GIF: Pillow. Needs EGL.")
+    ren.add_argument("dir", metavar="RUN_DIR", help="results directory (trials.csv, run.json)")
+    ren.add_argument("--case", required=True, help="kick case name")
+    ren.add_argument("--trial", type=int, required=True, help="trial index")
+    ren.add_argument("--engine", help="the row's backend (needed when the case ran on several)")
+    ren.add_argument("--placement", type=int, help="placement index (needed when the trial ran at several)")
+    ren.add_argument("--mp4", metavar="OUT.mp4", help="write an H.264 MP4 here")
+    ren.add_argument("--gif", metavar="OUT.gif", help="write an animated GIF here (small: see --gif-size, --gif-fps)")
+    ren.add_argument("--fps", type=float, default=30.0, help="MP4 frames per second (default 30)")
+    ren.add_argument("--size", type=_size, default=(640, 480), help="MP4 WIDTHxHEIGHT (default 640x480)")
+    ren.add_argument("--gif-fps", type=float, default=15.0, help="GIF frames per second (default 15)")
+    ren.add_argument("--gif-size", type=_size, default=(320, 240), help="GIF WIDTHxHEIGHT (default 320x240)")
+    ren.add_argument("--start", type=float, default=0.0, help="first frame's sim time, s (default 0)")
+    ren.add_argument("--end", type=float, help="end of the video, sim time s (default: the trial's end)")
+    ren.set_defaults(func=cmd_render)
     argv = list(sys.argv[1:] if argv is None else argv)
     args = ap.parse_args(argv)
     args.argv = argv
@@ -264,6 +351,11 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("--timeout must be from 2 to 300 s")
     if getattr(args, "jobs", 1) < 1:
         ap.error("--jobs must be >= 1")
+    if args.cmd == "render":
+        if args.fps <= 0 or args.gif_fps <= 0:
+            ap.error("--fps and --gif-fps must be > 0")
+        if args.start < 0 or (args.end is not None and args.end <= args.start):
+            ap.error("--start must be >= 0 and --end after it")
     try:
         return args.func(args)
     except KeyboardInterrupt:  # Ctrl-C before a run started (loading, engine look-ups): nothing was written

@@ -416,6 +416,8 @@ def write_report(directory: Path, title: str | None = None, require_run_json: bo
             lines += ["## Where the distance goes", "", *budget_table(kicks, decel), "", BUDGET_NOTE.format(a=decel), "",
                       "![distance_budget](distance_budget.png)", ""]
             distance_budget_plot(kicks, directory / "distance_budget.png", decel)
+        from .render import gif_section  # DIR/kick_<case>.gif, where `kickbench report --gifs` wrote them
+        lines += gif_section(directory, sorted(kicks.case.unique()))
         lines += ["## Plots", ""]
         for p in [*plots, heat, heat_fall]:
             if p is not None:

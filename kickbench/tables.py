@@ -14,10 +14,13 @@ def _f(v: float, fmt: str = ".2f") -> str:
 def markdown(header: list[str], rows: list[list]) -> list[str]:
     """A Markdown table, one line per list item: pandas' DataFrame.to_markdown (tabulate),
     the cells as given (already formatted: no number parsing, no padding, so a row reads
-    `| a | b |` as the report always wrote it)."""
+    `| a | b |` as the report always wrote it; the rule under the header is `|---|` per
+    column, as before, where tabulate pads it to the widest cell)."""
     import pandas as pd
     frame = pd.DataFrame([[str(v) for v in r] for r in rows], columns=list(header), dtype=object)
-    return frame.to_markdown(index=False, disable_numparse=True, stralign=None, numalign=None).splitlines()
+    lines = frame.to_markdown(index=False, disable_numparse=True, stralign=None, numalign=None).splitlines()
+    lines[1] = "|" + "---|" * len(header)
+    return lines
 
 
 def walk_table(rows: list[TrialRow]) -> str:
