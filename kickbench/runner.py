@@ -49,7 +49,7 @@ def _backend(name: str, sc: Scenario):
     options = sc.options_for(name)  # [backend.<name>] / --backend-option: the constructor's keywords
     key = (name, sc.robot, sc.timestep, sc.ball, sc.turf, tuple(sorted(options.items())))
     if key not in _BACKENDS:
-        be = get_backend(name, options)
+        be = get_backend(name, options) if options else get_backend(name)
         be.build(scene_for(sc))
         _BACKENDS[key] = be
     return _BACKENDS[key]
@@ -91,9 +91,10 @@ def _run_cell(sc: Scenario, cell: Cell) -> TrialRow:
 
 
 def _is_batched(name: str) -> bool:
+    from .backends.base import is_batched
     from .backends.registry import backend_info, _load
     info = backend_info(name)
-    return info.available and getattr(_load(info.target), "batched", False)
+    return info.available and is_batched(_load(info.target))
 
 
 def run_batched(be, sc: Scenario, cells: list[Cell], stamp: dict | None = None) -> Iterator[TrialRow]:
@@ -435,6 +436,7 @@ def _run(sc, backends, trials, jobs, out_dir, progress, rerun_failed, cells, don
     # Backends that batch trials on one device (MJX) get all their cells at once
     # (run_batched), yielding rows chunk by chunk; every other backend runs a cell per process.
     batching = {b: _is_batched(b) for b in {c.backend for c in todo}}  # one registry look-up per backend
+    from .backends.base import SettingsBackend
     batched = [c for c in todo if batching[c.backend]]
     todo = [c for c in todo if not batching[c.backend]]
     jobs = max(1, min(jobs, len(todo))) if todo else 1
@@ -443,7 +445,7 @@ def _run(sc, backends, trials, jobs, out_dir, progress, rerun_failed, cells, don
         stop.__enter__()
         for name in sorted({c.backend for c in batched}):
             be = _backend(name, sc)
-            if out_dir is not None and hasattr(be, "settings"):  # e.g. MJX's speed settings, for the report
+            if out_dir is not None and isinstance(be, SettingsBackend):  # e.g. MJX's speed settings, for the report
                 meta.setdefault("backend_settings", {})[name] = be.settings()
                 write_run_json(out_dir / "run.json", dict(meta, status="running"))
             for row in run_batched(be, sc, [c for c in batched if c.backend == name], stamp):
