@@ -279,6 +279,8 @@ def main(argv: list[str] | None = None) -> int:
     from .runner import default_jobs
 
     ap = argparse.ArgumentParser(prog="kickbench", description=__doc__)
+    from .results import kickbench_version
+    ap.add_argument("--version", action="version", version=f"kickbench {kickbench_version()}")
     sub = ap.add_subparsers(dest="cmd", required=True)
     r = sub.add_parser("run", help="run a scenario's benchmark matrix")
     r.add_argument("scenario", help="scenario file, or the name of a shipped scenario")

@@ -87,3 +87,15 @@ def test_walks_on_a_batched_backend_are_a_clear_error(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "runs [[kick]] cases only" in err and "in_place" in err and str(walk) in err
     assert not out.exists()
+
+
+def test_version_flag_prints_the_package_version(capsys):
+    import tomllib
+    from pathlib import Path
+
+    from kickbench.cli import main
+    want = tomllib.loads((Path(__file__).resolve().parents[1] / "pyproject.toml").read_text())["project"]["version"]
+    with pytest.raises(SystemExit) as e:
+        main(["--version"])
+    assert e.value.code == 0
+    assert capsys.readouterr().out.strip() == f"kickbench {want}"
