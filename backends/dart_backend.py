@@ -14,32 +14,57 @@ limits with setLimitEnforcement(True). DART has no armature/rotor inertia
 body's inertia about the joint axis (core.urdf.inertia_with_armature, the
 same inertias the PyBullet URDF carries), recorded in FIDELITY.
 
-Contact materials. DART combines friction by the minimum and restitution by
-the product of the two shapes' values. As in the PyBullet backend, the floor is
-two coincident static boxes, `floor` for the robot and `ball_floor` for the
-ball, each blacklisted against the other's bodies, so that robot-floor,
-ball-floor and ball-robot contacts get MuJoCo's parameters (core/mjcf.py):
-robot shapes friction 1e3 (never the minimum) and restitution 1 (feet,
-shanks) or 0 (trunk); `floor` friction foot_friction, restitution 0;
-`ball_floor` friction 1e3, restitution 1; the ball friction turf.friction
-and restitution e. DART bounces only when e |v_in| > 0.1 m/s
-(DART_BOUNCING_VELOCITY_THRESHOLD). DART has no rolling friction: rolling
-resistance is the project's turf model (core/turf.py) applied through
-step()'s ball wrench (addExtForce/addExtTorque, world frame, at the centre).
+Robot-floor contacts are DART's: a hard LCP contact, friction the minimum of
+the two shapes' values (robot shapes 1e3, never the minimum; the floor, a
+static box with its top face at z = 0, foot_friction), no restitution.
+
+The ball's contacts are this backend's own, because DART cannot hold a
+compliant contact: its contact constraint is rigid (a boxed LCP on velocities,
+with a global error reduction and constraint force mixing that dartpy 6.20 does
+not expose and that would soften the robot's feet too), and a shape has only a
+friction and a restitution coefficient (DynamicsAspect), no stiffness or
+damping. So the ball and the striker have no collision aspect (DART's solver
+never sees them), and before every step `_ball_contacts` finds the ball's
+contacts with the turf (the plane z = 0), the feet and shanks (the only links
+the ball touches, as in the MJCF) and the striker from the same primitive
+geometry (sphere against plane, box and capsule), and applies each as a pair of
+external forces at the contact point: the normal force of PyBullet's
+contact row with the same k and c (core.robot.SteppedContact.normal_force:
+F = k x' + c v' at the end of the step, backward Euler, with the pair's inverse
+mass along the normal: the ball's and J M^-1 J^T of the partner's skeleton), and
+Coulomb friction that stops the slip within the step when mu F allows it, with
+the pair's tangential inverse mass (Bullet's friction row). Contacts act from
+a gap of BALL_SPECULATIVE_DISTANCE on, like PyBullet's. Since DART integrates
+an external force exactly as its velocity update does (semi-implicit Euler),
+the stepped contact is Bullet's: a 1 m drop rebounds with e 0.594-0.599 over
+20 impact phases and a ~10 ms contact (PyBullet 0.593-0.602), a striker leaves
+within 0.1 % of PyBullet's.
+
+DART has no rolling friction: rolling resistance is the project's turf model
+(core/turf.py) applied through step()'s ball wrench (addExtForce/addExtTorque,
+world frame, at the centre).
 """
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
 from ..core.kinematics import quat_to_mat
-from ..core.robot import JOINT_NAMES, STRIKER_PARK, Scene
+from ..core.robot import JOINT_NAMES, STRIKER_PARK, Scene, stepped_ball_contact
 from ..core.urdf import GeomFrame, geom_frame, inertia_with_armature
 from .base import Backend, Observation, ResetState
 
 GRAVITY = 9.81
 BIG_FRICTION = 1e3  # never the minimum of a pair: the other shape sets the friction
 FLOOR_THICKNESS = 1.0
-FLOOR_HALF = 100.0  # m, half edge of the floor boxes
+FLOOR_HALF = 100.0  # m, half edge of the floor box
+BALL_SPECULATIVE_DISTANCE = 0.02  # m: ball contacts act from this gap on, as PyBullet's (pybullet_backend)
+BALL_TOUCH = ("l_foot", "r_foot", "l_shank", "r_shank")  # the links the ball touches (the MJCF's ball pairs)
+# m/s: no ball and partner close faster than this (kickbench/sim.py fails a trial whose ball exceeds 40
+# m/s or any body 20 m/s), so a partner `clear` m beyond reach cannot touch the ball for
+# clear / (CLOSING_SPEED_BOUND dt) steps, and _ball_contacts skips its distance tests that long.
+CLOSING_SPEED_BOUND = 60.0
 
 FIDELITY: dict[str, str] = {
     "armature": "approximated (dartpy 6.20 has no joint armature / rotor inertia): each joint's armature "
@@ -51,22 +76,38 @@ FIDELITY: dict[str, str] = {
     "joint damping": "DegreeOfFreedom damping coefficient (viscous, integrated implicitly by DART)",
     "joint friction loss": "Joint Coulomb friction (DART's JointCoulombFrictionConstraint)",
     "joint limits": "position limits with setLimitEnforcement(True) (JointLimitConstraint)",
-    "restitution": "Newton-style coefficient, product of the two shapes' values, bounce only above "
-                   "0.1 m/s (DART_BOUNCING_VELOCITY_THRESHOLD); ball value = scene.ball.restitution "
-                   "(MuJoCo: an under-damped soft contact)",
-    "friction combination": "minimum of the two shapes' values; a separate static floor for the ball gives "
-                            "robot-floor, ball-floor and ball-robot friction as in the MJCF",
+    "restitution": "no coefficient: the ball bounces off the backend's compliant ball contact (DART's own contact "
+                   "cannot be compliant, see 'contact model'), the spring-damper PyBullet's contact row makes "
+                   "with k = 47.1 kN/m, c = 0 (core.robot.stepped_ball_contact): e = 0.594-0.599 over 20 impact "
+                   "phases of a 1 m drop, 0.592-0.596 at 0.5 m, 0.595-0.600 at 1.5 m; robot-floor contacts have "
+                   "restitution 0",
+    "friction combination": "robot-floor: minimum of the two shapes' values (robot 1e3, floor foot_friction); "
+                            "ball contacts: turf.friction, applied by the backend (as in the MJCF)",
     "rolling friction": "none in DART; rolling resistance is core/turf.py's force/torque "
                         "(addExtForce/addExtTorque, world frame, at the ball centre)",
-    "contact model": "hard LCP contact (Dantzig boxed LCP, 2-direction friction pyramid) with DART's "
-                     "ERP 0.01 position correction; MuJoCo: soft convex contact",
-    "collision detector": "Bullet (native capsules; FCL would replace capsules by spheres)",
+    "contact model": "robot-floor: hard LCP contact (Dantzig boxed LCP, 2-direction friction pyramid) with DART's "
+                     "ERP 0.01 position correction. Ball (turf, feet, shanks, striker): not representable in DART "
+                     "(its contact constraint is rigid; the global ERP / CFM of its ContactConstraint are not in "
+                     "dartpy 6.20 and would soften every contact; a shape holds only friction and restitution), "
+                     "so the backend applies it as external forces before each step: PyBullet's compliant "
+                     "contact row (core.robot.SteppedContact.normal_force, the pair's inverse mass from "
+                     "J M^-1 J^T) and Coulomb friction that stops the slip within a step, bounded by mu F; "
+                     "contacts from sphere-plane/box/capsule geometry of the description. The ball's contacts "
+                     "are resolved one by one each step (Bullet: together, by iteration); MuJoCo: soft convex "
+                     "contact",
+    "collision detector (ball)": "none: the ball and striker have no collision aspect; their contacts come from "
+                                 "the description's primitive shapes (_sphere_geom), including a gap up to "
+                                 f"{BALL_SPECULATIVE_DISTANCE * 1e3:.0f} mm (PyBullet's speculative contact)",
+    "collision detector": "robot-floor: Bullet (native capsules; FCL would replace capsules by spheres)",
     "capsule": "CapsuleShape (height = cylinder part, as in core.urdf)",
-    "contact duration": "one impulse within 1-2 steps (1 from touch; a real ball: ~8.7 ms, MuJoCo's soft contact), "
-                        "so the drive of a foot during the contact is lost: a 200 N push on a 4 kg striker at "
-                        "1.5 m/s adds 0.072 m/s to the ball's exit speed (2.167 -> 2.239 m/s; the push of the one "
-                        "step, restituted: (1 + e) F dt / (M + m)), against 0.386 m/s on MuJoCo "
-                        "(tests/test_strike.py::test_driven_strike_contact_duration)",
+    "contact duration": "a compliant ball contact of 9-10 steps (the stepped spring: 9.8 ms; a real ball: 8-12 ms; MuJoCo's soft "
+                        "contact 8-12 steps), so a foot's drive during the contact reaches the ball as on MuJoCo: a "
+                        "200 N push on a 4 kg striker at 1.5 m/s adds 0.413 m/s to the ball's exit speed (2.157 -> "
+                        "2.570 m/s), MuJoCo 0.386 (tests/test_strike.py::test_driven_strike_contact_duration; the "
+                        "rigid one-step contact this replaced: 0.072). The stepped spring is 0.85 of the pressure "
+                        "stiffness (47.1 against 55.3 kN/m) and lasts 9.8 ms against the physical 8.9 ms: Bullet's "
+                        "implicit step damps by itself, and at 1 ms by more than e = 0.6 leaves for the physical "
+                        "contact (core.robot.stepped_ball_contact)",
     "warnings": "none exposed: dartpy 6.20 has no warning counter, callback or solver status in its Python API "
                 "(DART writes its warnings, dtwarn, to its log on stderr; dartpy.common.warn only writes one), so a DART trial "
                 "cannot turn an engine warning into a trial error as MuJoCo's do (data.warning). What a warning "
@@ -94,6 +135,32 @@ def _mat_to_quat(r: np.ndarray) -> np.ndarray:
     return q if q[0] >= 0.0 else -q
 
 
+
+
+def _sphere_geom(p, r, centre, rot, kind, dims):
+    """(normal from the geom towards the ball centre, gap from the ball's surface to the
+    geom's (negative: penetration), the geom's surface point) for a ball at p."""
+    if kind == "capsule":
+        axis = rot[:, 2]
+        s = float(np.clip((p - centre) @ axis, -0.5 * dims[1], 0.5 * dims[1]))
+        d = p - (centre + s * axis)
+        dist = float(np.linalg.norm(d))
+        n = d / dist if dist > 0.0 else rot[:, 0]
+        return n, dist - r - dims[0], centre + s * axis + dims[0] * n
+    half = 0.5 * np.asarray(dims, float)
+    local = rot.T @ (p - centre)
+    inside = np.abs(local) <= half
+    if inside.all():  # the centre inside the box: out through the nearest face
+        i = int(np.argmin(half - np.abs(local)))
+        n_local = np.zeros(3)
+        n_local[i] = 1.0 if local[i] >= 0.0 else -1.0
+        surface = local.copy()
+        surface[i] = half[i] * n_local[i]
+        return rot @ n_local, -(half[i] - abs(local[i])) - r, centre + rot @ surface
+    surface = np.clip(local, -half, half)
+    d = local - surface
+    dist = float(np.linalg.norm(d))
+    return rot @ (d / dist), dist - r, centre + rot @ surface
 
 
 class DartBackend(Backend):
@@ -156,7 +223,6 @@ class DartBackend(Backend):
         # Robot skeleton.
         skel = dyn.Skeleton(robot.name)
         bodies = {}
-        ball_touch = {"l_foot", "r_foot", "l_shank", "r_shank"}
         for link in robot.links:
             if link.joint is None:
                 joint, body = skel.createFreeJointAndBodyNodePair()
@@ -179,7 +245,7 @@ class DartBackend(Backend):
             body.setInertia(dyn.Inertia(link.mass, np.asarray(link.com, float),
                                         np.diag(np.asarray(inertia_with_armature(link), float))))
             for g in link.geoms:
-                self._shape(body, geom_frame(g), BIG_FRICTION, 1.0 if link.name in ball_touch else 0.0, g.name)
+                self._shape(body, geom_frame(g), BIG_FRICTION, 0.0, g.name)
             bodies[link.name] = body
         skel.setSelfCollisionCheck(False)
         world.addSkeleton(skel)
@@ -200,26 +266,27 @@ class DartBackend(Backend):
         bbody.setName("ball")
         bi = ball.inertia
         bbody.setInertia(dyn.Inertia(ball.mass, np.zeros(3), np.diag([bi, bi, bi])))
-        self._shape(bbody, GeomFrame("ball", "sphere", (ball.radius,), np.zeros(3), np.eye(3), True),
-                    scene.turf.friction, ball.restitution, "ball")
+        # No collision aspect: DART's constraint solver never sees the ball; its contacts are
+        # the compliant ones of _ball_contacts (module doc).
+        self._shape(bbody, GeomFrame("ball", "sphere", (ball.radius,), np.zeros(3), np.eye(3), False),
+                    scene.turf.friction, 0.0, "ball")
         world.addSkeleton(bskel)
         self.ball_skel, self._ball_joint, self._ball = bskel, bjoint, bbody
 
-        # Floors (module doc): static boxes, top face at z = 0.
-        floors = {}
-        for fname, fric, rest in (("floor", scene.foot_friction, 0.0), ("ball_floor", BIG_FRICTION, 1.0)):
-            fskel = dyn.Skeleton(fname)
-            _, fbody = fskel.createWeldJointAndBodyNodePair()
-            fbody.setName(fname)
-            self._shape(fbody, GeomFrame(fname, "box", (2 * FLOOR_HALF, 2 * FLOOR_HALF, FLOOR_THICKNESS),
-                                   np.array([0.0, 0.0, -FLOOR_THICKNESS / 2]), np.eye(3), True), fric, rest, fname)
-            fskel.setMobile(False)
-            world.addSkeleton(fskel)
-            floors[fname] = fbody
-        self._floor, self._ball_floor = floors["floor"], floors["ball_floor"]
+        # Floor (module doc): a static box, top face at z = 0, for the robot; the ball's turf is the
+        # plane z = 0 of _ball_contacts.
+        fskel = dyn.Skeleton("floor")
+        _, fbody = fskel.createWeldJointAndBodyNodePair()
+        fbody.setName("floor")
+        self._shape(fbody, GeomFrame("floor", "box", (2 * FLOOR_HALF, 2 * FLOOR_HALF, FLOOR_THICKNESS),
+                                     np.array([0.0, 0.0, -FLOOR_THICKNESS / 2]), np.eye(3), True),
+                    scene.foot_friction, 0.0, "floor")
+        fskel.setMobile(False)
+        world.addSkeleton(fskel)
+        self._floor = fbody
 
-        # Striker (strike test): a free box with the feet's materials (friction BIG_FRICTION, restitution
-        # 1, so the pair gets the ball's friction and restitution), blacklisted against all but the ball.
+        # Striker (strike test): a free box that touches only the ball, through _ball_contacts (no
+        # collision aspect: DART's solver never sees it).
         self.striker_skel = self._striker = self._striker_joint = None
         if scene.striker is not None:
             st = scene.striker
@@ -229,7 +296,7 @@ class DartBackend(Backend):
             sbody.setName("striker")
             sbody.setInertia(dyn.Inertia(st.mass, np.zeros(3), np.diag(np.asarray(st.inertia, float))))
             self._shape(sbody, GeomFrame("striker", "box", tuple(2.0 * h for h in st.half_extents), np.zeros(3),
-                                         np.eye(3), True), BIG_FRICTION, 1.0, "striker")
+                                         np.eye(3), False), BIG_FRICTION, 0.0, "striker")
             sskel.setPositions(dyn.FreeJoint.convertToPositions(self._iso(STRIKER_PARK)))
             world.addSkeleton(sskel)
             self.striker_skel, self._striker_joint, self._striker = sskel, sjoint, sbody
@@ -240,18 +307,108 @@ class DartBackend(Backend):
         filt = world.getConstraintSolver().getCollisionOption().collisionFilter
         if not isinstance(filt, dart.collision.BodyNodeCollisionFilter):  # pragma: no cover
             raise RuntimeError("DART world has no BodyNodeCollisionFilter to extend")
-        for lname, body in bodies.items():
-            filt.addBodyNodePairToBlackList(body, self._ball_floor)
-            if lname not in ball_touch:
-                filt.addBodyNodePairToBlackList(body, self._ball)
-        filt.addBodyNodePairToBlackList(self._ball, self._floor)
-        filt.addBodyNodePairToBlackList(self._floor, self._ball_floor)
-        if self._striker is not None:
-            for other in (*bodies.values(), self._floor, self._ball_floor):
-                filt.addBodyNodePairToBlackList(self._striker, other)
-        self._filter = filt
+        self.ball_contact = stepped_ball_contact(scene.ball, scene.timestep)
+        self._far_steps = 0  # steps for which no partner can reach the ball (_ball_contacts)
+        self._filter = filt  # robot-floor only: the ball and the striker have no collision aspect
         self._forces = np.zeros(self._n_dofs)
         self._reset_contacts = None
+
+        # The ball's contact partners (_ball_contacts): the contact geoms of the links it touches and
+        # the striker, each with its body, skeleton, frame in the body and a bounding radius about
+        # the body origin (a cheap test before the distance).
+        self._partners = []
+        for lname in BALL_TOUCH:
+            for g in robot.link(lname).geoms:
+                if g.contact:
+                    self._partners.append(self._partner(bodies[lname], skel, geom_frame(g), free=False))
+        if self._striker is not None:
+            self._partners.append(self._partner(self._striker, self.striker_skel, GeomFrame(
+                "striker", "box", tuple(2.0 * h for h in scene.striker.half_extents), np.zeros(3), np.eye(3), False),
+                free=True))
+
+    @staticmethod
+    def _partner(body, skel, gf: GeomFrame, free: bool) -> dict:
+        if gf.kind == "box":
+            reach = float(np.linalg.norm(gf.pos) + 0.5 * np.linalg.norm(gf.dims))
+        elif gf.kind == "capsule":
+            reach = float(np.linalg.norm(gf.pos) + 0.5 * gf.dims[1] + gf.dims[0])
+        else:  # pragma: no cover - the ball touches boxes and capsules only
+            raise ValueError(f"no ball contact with a {gf.kind}")
+        return dict(body=body, skel=skel, gf=gf, reach=reach, free=free)
+
+    def _ball_contacts(self) -> None:
+        """The ball's compliant contacts for the coming step, as external forces on the ball
+        and its partners (module doc): for each partner within BALL_SPECULATIVE_DISTANCE,
+        the normal force of core.robot.SteppedContact (Bullet's contact row, with the pair's
+        inverse mass along the normal) and Coulomb friction that ends the slip in the step
+        if mu times that force allows (Bullet's friction row)."""
+        scene = self.scene
+        dt, ball, mu, bc = scene.timestep, scene.ball, scene.turf.friction, self.ball_contact
+        r, m = ball.radius, ball.mass
+        inv_t = 1.0 / m + r * r / ball.inertia  # the ball's inverse mass across a contact normal (shell spin)
+        b = self._ball
+        p = np.array(b.getWorldTransform().translation())
+        near = []
+        if self._far_steps > 0:
+            self._far_steps -= 1
+        else:
+            margin = math.inf
+            for pt in self._partners:
+                tf = pt["body"].getWorldTransform()
+                o = np.array(tf.translation())
+                clear = float(np.linalg.norm(p - o)) - r - pt["reach"]  # a lower bound on the gap
+                if clear < BALL_SPECULATIVE_DISTANCE:
+                    rot = np.array(tf.rotation())
+                    gf = pt["gf"]
+                    n, gap, q = _sphere_geom(p, r, o + rot @ gf.pos, rot @ gf.rot, gf.kind, gf.dims)
+                    if gap < BALL_SPECULATIVE_DISTANCE:
+                        near.append((pt, n, gap, q, o, rot))
+                margin = min(margin, clear - BALL_SPECULATIVE_DISTANCE)
+            if not near:  # no partner can come within reach in the next _far_steps steps
+                self._far_steps = max(0, int(margin / (CLOSING_SPEED_BOUND * dt)))
+        on_turf = p[2] - r < BALL_SPECULATIVE_DISTANCE
+        if not (on_turf or near):
+            return
+        world = self._dart.dynamics.Frame.World()
+        v = np.array(b.getLinearVelocity(world, world))
+        w = np.array(b.getAngularVelocity(world, world))
+        force, torque = np.zeros(3), np.zeros(3)
+        if on_turf:  # the plane z = 0: normal +z, the ball's inverse mass alone
+            f_n = bc.normal_force(r - p[2], GRAVITY * dt - v[2], 1.0 / m, dt)
+            if f_n > 0.0:
+                sx, sy = v[0] - r * w[1], v[1] + r * w[0]  # contact-point slip, (0, 0, -r) from the centre
+                speed = math.hypot(sx, sy)
+                f = np.array([0.0, 0.0, f_n])
+                if speed > 0.0:
+                    f_t = min(speed / (dt * inv_t), mu * f_n) / speed
+                    f[0], f[1] = -f_t * sx, -f_t * sy
+                force += f
+                torque += np.array([r * f[1], -r * f[0], 0.0])  # (0, 0, -r) x f
+        for pt, n, gap, q, o, rot in near:
+            arm = -r * n  # ball centre -> contact point
+            v_rel = v + np.cross(w, arm)
+            body, skel = pt["body"], pt["skel"]
+            local = rot.T @ (q - o)
+            v_rel = v_rel - np.array(body.getLinearVelocity(local, world, world))
+            a_rel = 0.0 if pt["free"] else -GRAVITY  # the pair's relative z acceleration without contact
+            jac = np.array(skel.getLinearJacobian(body, local, world))
+            # The pair's inverse mass (3x3, world) at the contact: the ball's and J M^-1 J^T of the partner's.
+            inv = np.eye(3) / m + (inv_t - 1.0 / m) * (np.eye(3) - np.outer(n, n)) + jac @ skel.getInvMassMatrix() @ jac.T
+            approach = -(v_rel @ n + dt * a_rel * n[2])
+            f_n = bc.normal_force(-gap, approach, float(n @ inv @ n), dt)
+            if f_n <= 0.0:
+                continue
+            f = f_n * n
+            slip = v_rel - (v_rel @ n) * n
+            speed = float(np.linalg.norm(slip))
+            if speed > 0.0:
+                t = slip / speed
+                f = f - min(speed / (dt * float(t @ inv @ t)), mu * f_n) * t
+            force += f
+            torque += np.cross(arm, f)
+            body.addExtForce(-f, q, False, False)
+        b.addExtForce(force, np.zeros(3), False, True)
+        b.addExtTorque(torque, False)
 
     # -- state -----------------------------------------------------------------
     def reset(self, state: ResetState) -> None:
@@ -302,6 +459,7 @@ class DartBackend(Backend):
         b.setPositions(self._dart.dynamics.FreeJoint.convertToPositions(self._iso(pos)))
         if vel is not None:
             self._ball_joint.setLinearVelocity(np.asarray(vel, float))
+        self._far_steps = 0
 
     def joint_state(self):
         return self.skel.getPositions()[self._dofs], self.skel.getVelocities()[self._dofs]
@@ -330,6 +488,7 @@ class DartBackend(Backend):
         if self._striker is not None and self.scene.striker.push != 0.0:
             # Striker.push, +x world at its centre of mass (the body origin); world.step() clears it.
             self._striker.addExtForce(np.array([self.scene.striker.push, 0.0, 0.0]), np.zeros(3), False, True)
+        self._ball_contacts()
         self.world.step()  # clears forces and external forces after the step
         self._reset_contacts = None
 

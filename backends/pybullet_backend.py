@@ -7,19 +7,26 @@ of scene.timestep. PyBullet has no joint armature: each link's inertia about
 its joint axis carries it (core.urdf.inertia_with_armature, set with
 changeDynamics after loading; see FIDELITY).
 
-Contact materials. PyBullet combines two bodies' lateral friction and
-restitution by multiplying them, and has no per-pair override. MuJoCo's scene
-(core/mjcf.py) has three kinds of contact: robot-floor (friction
-scene.foot_friction, no bounce), ball-floor and ball-robot (friction
-turf.friction, the drop-test-calibrated bounce of ball.restitution). One floor cannot
-give all three with products, so the floor is two coincident static planes:
-`floor` touches only the robot (friction foot_friction, restitution 0) and
-`ball_floor` touches only the ball (friction 1, restitution 1). Robot contact
-geoms have friction 1 and restitution 1 (feet, shanks: the ball bounces off
-them as in MuJoCo) or 0 (trunk, which never meets the ball), the ball has
-friction turf.friction and restitution ball.restitution. So robot-floor =
-foot_friction x 1 with restitution 0 x r = 0; ball-floor = turf.friction x 1
-with restitution e x 1; ball-foot = turf.friction x 1 with restitution e x 1.
+Contact materials. PyBullet combines two bodies' lateral friction by
+multiplying them, and has no per-pair override. MuJoCo's scene (core/mjcf.py)
+has three kinds of contact: robot-floor (friction scene.foot_friction, no
+bounce), ball-floor and ball-robot (friction turf.friction, the ball's soft
+contact). One floor cannot give all three with products, so the floor is two
+coincident static planes: `floor` touches only the robot (friction
+foot_friction) and `ball_floor` touches only the ball (friction 1). Robot
+contact geoms have friction 1, the ball turf.friction. So robot-floor =
+foot_friction x 1, ball-floor = ball-foot = turf.friction x 1. No contact has
+a restitution coefficient (every body's is 0): the robot's contacts do not
+bounce, and the ball's bounce is its compliant contact (below).
+
+The ball's contact is compliant, as a real ball's and MuJoCo's are: every ball
+contact (turf, feet, shanks, striker) is a spring-damper through the ball's
+contactStiffness / contactDamping, k and c from core.robot.stepped_ball_contact
+(the ball's pressure stiffness, restitution and contact time, for Bullet's
+implicit step: k = 47.1 kN/m, c = 0 at 1 ms, a ~10 ms contact rebounding with
+e = 0.6). The other bodies carry no such setting, so robot-floor contacts stay
+Bullet's hard ones.
+
 Rolling and spinning friction are 0 everywhere: rolling resistance is the
 project's turf model (core/turf.py), applied through step()'s ball wrench.
 
@@ -34,27 +41,28 @@ import tempfile
 import numpy as np
 
 from ..core.kinematics import quat_to_mat
-from ..core.robot import JOINT_NAMES, STRIKER_PARK, Scene
+from ..core.robot import JOINT_NAMES, STRIKER_PARK, Scene, stepped_ball_contact
 from ..core.urdf import inertia_with_armature, robot_urdf
 from .base import Backend, Observation, ResetState
 
 GRAVITY = 9.81
 SOLVER_ITERATIONS = 50  # PyBullet's default; enough for the 8 foot contact points
-RESTITUTION_VELOCITY_THRESHOLD = 0.05  # m/s: impacts slower than this do not bounce
+RESTITUTION_VELOCITY_THRESHOLD = 0.05  # m/s (PyBullet's setting; every restitution coefficient here is 0)
 FOOT_CONTACT_DISTANCE = 1e-3  # m: a foot closer than this to the floor touches it
-# Ball contacts. Bullet's contact row asks for the separating velocity
-# e |v_in| - distance / dt, so a speculative contact found a few mm before the
-# touch eats the bounce (a 1 m drop rebounded with 0.2..0.64 for e = 0.6,
-# depending on the step phase), and the position correction (ERP) adds
-# erp * penetration / dt on top. The ball therefore (1) processes only
-# touching contacts (contactProcessingThreshold 0) and (2) gets per-body
-# contact stiffness/damping, which Bullet maps to ERP = h k / (h k + c) and
-# CFM = 1 / (h k + c): k = 1, c = 1e6 gives a hard, correction-free contact,
-# so the rebound is the restitution coefficient itself (0.599..0.603 over the
-# step phase). The price: a ball penetration at impact (<= |v| dt) is not
-# pushed back while the ball stays in contact.
-BALL_CONTACT_STIFFNESS = 1.0
-BALL_CONTACT_DAMPING = 1e6
+# Ball contacts. Per-body contact stiffness/damping make Bullet's contact row
+# ERP = h k / (h k + c), CFM = 1 / (h k + c): it solves for F = k x' + c v' with
+# the penetration x' and approach speed v' at the end of the step, a spring-damper
+# stepped by backward Euler (core.robot.stepped_ball_contact calibrates k and c
+# for it; measured: the law holds to 0.5 N in a drop). A contact found before the
+# touch (distance d > 0) asks for F = k (h v' - d) + c (v' - d / h): the same
+# spring on the penetration the step would end with, so the contact starts in
+# the step in which the ball reaches the surface, whatever the impact's phase
+# (processing only touching contacts, as the hard contact did, let the first
+# step's penetration vary with the phase: e 0.58-0.66 at 1 m). Contacts are kept
+# up to BALL_SPECULATIVE_DISTANCE, Bullet's contact-breaking threshold: 20 mm,
+# a step's travel at 20 m/s. The partner's default contactDamping (0.1 N s/m)
+# adds to the ball's.
+BALL_SPECULATIVE_DISTANCE = 0.02
 MAX_JOINT_VELOCITY = 1000.0  # PyBullet clamps joint and base speeds at 100 (m/s, rad/s) by default
 
 FIDELITY: dict[str, str] = {
@@ -70,23 +78,29 @@ FIDELITY: dict[str, str] = {
                            "target velocity 0 and max force = frictionloss (constraint-based Coulomb friction, "
                            "PyBullet's documented way; MuJoCo frictionloss is also a constraint)",
     "joint limits": "URDF limits -> PyBullet joint-limit constraints",
-    "restitution": "Newton-style coefficient: combined = product of the bodies' values, zero below "
-                   f"{RESTITUTION_VELOCITY_THRESHOLD} m/s; ball contacts are hard and free of speculative-gap and "
-                   "ERP velocity (contactProcessingThreshold 0, contactStiffness 1 / contactDamping 1e6), so the "
-                   "coefficient is scene.ball.restitution itself (MuJoCo: an under-damped soft contact)",
+    "restitution": "no coefficient (every body's is 0): the ball bounces off its compliant contact, a spring "
+                   "k = 47.1 kN/m with no damper (c = 0) stepped implicitly by Bullet, whose own damping per step "
+                   "gives e = 0.6 (core.robot.stepped_ball_contact); e = 0.593-0.602 over 20 impact phases of a "
+                   "1 m drop, 0.592-0.596 at 0.5 m and 0.594-0.606 at 1.5 m (a linear contact: e does not "
+                   "depend on the speed). "
+                   "MuJoCo: a soft contact from the same pressure stiffness, calibrated by drop test",
     "friction combination": "product of the two bodies' lateral friction; a separate static plane for the ball "
                             "gives robot-floor, ball-floor and ball-robot friction as in the MJCF",
     "rolling friction": "engine rollingFriction/spinningFriction 0; rolling resistance is core/turf.py's "
                         "force/torque applied with applyExternalForce/Torque (WORLD_FRAME, ball COM)",
-    "contact model": "hard velocity-level LCP (sequential impulse) with ERP position correction; "
-                     "MuJoCo: soft convex contact",
+    "contact model": "robot-floor: hard velocity-level LCP (sequential impulse) with ERP position correction; "
+                     "ball (turf, feet, shanks, striker): the compliant contact above, with Coulomb friction as "
+                     "hard rows bounded by mu times its normal force; MuJoCo: soft convex contact",
     "capsule": "native capsule",
     "linear/angular body damping": "set to 0 (PyBullet default 0.04)",
-    "contact duration": "one impulse within 1-2 steps (1 from touch; a real ball: ~8.7 ms, MuJoCo's soft contact), "
-                        "so the drive of a foot during the contact is lost: a 200 N push on a 4 kg striker at "
-                        "1.5 m/s adds 0.072 m/s to the ball's exit speed (2.158 -> 2.230 m/s; the push of the one "
-                        "step, restituted: (1 + e) F dt / (M + m)), against 0.386 m/s on MuJoCo "
-                        "(tests/test_strike.py::test_driven_strike_contact_duration)",
+    "contact duration": "a compliant ball contact of 9-10 steps (the stepped spring: 9.8 ms; a real ball: 8-12 ms; MuJoCo's soft "
+                        "contact 8-12 steps), so a foot's drive during the contact reaches the ball as on MuJoCo: a "
+                        "200 N push on a 4 kg striker at 1.5 m/s adds 0.412 m/s to the ball's exit speed (2.156 -> "
+                        "2.568 m/s), MuJoCo 0.386 (tests/test_strike.py::test_driven_strike_contact_duration; the "
+                        "rigid one-step contact this replaced: 0.072). The stepped spring is 0.85 of the pressure "
+                        "stiffness (47.1 against 55.3 kN/m) and lasts 9.8 ms against the physical 8.9 ms: Bullet's "
+                        "implicit step damps by itself, and at 1 ms by more than e = 0.6 leaves for the physical "
+                        "contact (core.robot.stepped_ball_contact)",
     "warnings": "none exposed: PyBullet 3.2.7 prints its warnings (b3Warning) to the process's stdout and has no "
                 "warning counter or callback in its Python API, so a PyBullet trial cannot turn an engine warning "
                 "into a trial error as MuJoCo's do (data.warning). What a warning would flag is caught by "
@@ -159,21 +173,20 @@ class PybulletBackend(Backend):
         self.ball_id = bid = p.createMultiBody(ball.mass, sphere, basePosition=[1.0, 0.0, ball.radius],
                                                physicsClientId=c)
         bi = ball.inertia
-        e_ball = ball.restitution  # no calibration needed: see BALL_CONTACT_* above
+        self.ball_contact = bc = stepped_ball_contact(ball, scene.timestep)  # see BALL_SPECULATIVE_DISTANCE
 
         common = dict(rollingFriction=0.0, spinningFriction=0.0, physicsClientId=c)
         p.changeDynamics(self.floor_id, -1, lateralFriction=scene.foot_friction, restitution=0.0, **common)
-        p.changeDynamics(self.ball_floor_id, -1, lateralFriction=1.0, restitution=1.0, **common)
+        p.changeDynamics(self.ball_floor_id, -1, lateralFriction=1.0, restitution=0.0, **common)
         p.changeDynamics(bid, -1, mass=ball.mass, localInertiaDiagonal=[bi, bi, bi], lateralFriction=scene.turf.friction,
-                         restitution=e_ball, linearDamping=0.0, angularDamping=0.0,
-                         contactProcessingThreshold=0.0, contactStiffness=BALL_CONTACT_STIFFNESS,
-                         contactDamping=BALL_CONTACT_DAMPING, **common)
+                         restitution=0.0, linearDamping=0.0, angularDamping=0.0,
+                         contactProcessingThreshold=BALL_SPECULATIVE_DISTANCE, contactStiffness=bc.stiffness,
+                         contactDamping=bc.damping, **common)
         p.changeDynamics(rid, -1, linearDamping=0.0, angularDamping=0.0, physicsClientId=c)
         ball_touch = {"l_foot", "r_foot", "l_shank", "r_shank"}
         for link in robot.links:
             k = link_by_name[link.name]
-            p.changeDynamics(rid, k, lateralFriction=1.0, restitution=1.0 if link.name in ball_touch else 0.0,
-                             **common)
+            p.changeDynamics(rid, k, lateralFriction=1.0, restitution=0.0, **common)
             p.changeDynamics(rid, k, maxJointVelocity=MAX_JOINT_VELOCITY, physicsClientId=c)
             if link.joint is not None:
                 # Armature folded into the link's inertia about its joint axis (FIDELITY). Set here, not
@@ -195,9 +208,8 @@ class PybulletBackend(Backend):
                 p.setCollisionFilterPair(rid, bid, k, -1, 0, physicsClientId=c)
         p.setCollisionFilterPair(bid, self.floor_id, -1, -1, 0, physicsClientId=c)
 
-        # Striker (strike test): a free box with the feet's ball materials (friction 1, restitution 1:
-        # the products give the ball's friction and restitution, and the ball's hard-contact settings
-        # apply to the pair), touching the ball only.
+        # Striker (strike test): a free box with the feet's ball materials (friction 1: the product is
+        # the ball's friction, and the ball's compliant contact applies to the pair), touching the ball only.
         self.striker_id = None
         if scene.striker is not None:
             st = scene.striker
@@ -205,7 +217,7 @@ class PybulletBackend(Backend):
             self.striker_id = sid = p.createMultiBody(st.mass, box, basePosition=list(STRIKER_PARK),
                                                       physicsClientId=c)
             p.changeDynamics(sid, -1, mass=st.mass, localInertiaDiagonal=list(st.inertia), lateralFriction=1.0,
-                             restitution=1.0, linearDamping=0.0, angularDamping=0.0,
+                             restitution=0.0, linearDamping=0.0, angularDamping=0.0,
                              maxJointVelocity=MAX_JOINT_VELOCITY, **common)
             for k in link_by_name.values():
                 p.setCollisionFilterPair(rid, sid, k, -1, 0, physicsClientId=c)

@@ -34,7 +34,9 @@ Modelling choices (ours, documented in docs/model.md):
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
+from functools import lru_cache
 
 import numpy as np
 
@@ -437,6 +439,99 @@ class Ball:
     def inertia(self) -> float:
         return 2.0 / 3.0 * self.mass * self.radius**2
 
+    @property
+    def stiffness(self) -> float:
+        """N/m: a pressurised shell pressed d into a flat surface flattens a cap of area
+        2 pi r d, so F = 2 pi r p d (core/calibration.py: MuJoCo's contact stiffness)."""
+        return 2.0 * math.pi * self.radius * self.pressure
+
+    @property
+    def contact_time(self) -> float:
+        """s: the ball's physical contact on a rigid surface, the linear spring-damper of
+        `stiffness` whose rebound is `restitution` (its half period: 8.9 ms). MuJoCo's
+        contact is built from the same stiffness and restitution (core/calibration.py)."""
+        zeta = _damping_ratio(self.restitution)
+        return math.pi / (math.sqrt(self.stiffness / self.mass) * math.sqrt(1.0 - zeta * zeta))
+
+
+@dataclass(frozen=True)
+class SteppedContact:
+    """A spring-damper ball contact for an engine that steps it implicitly (PyBullet's
+    contactStiffness / contactDamping; DART's ball contact, backends/dart_backend.py)."""
+
+    stiffness: float  # k, N/m
+    damping: float  # c, N s/m
+    restitution: float  # rebound of the stepped contact on a rigid floor (= Ball.restitution)
+    contact_time: float  # s, its duration on a rigid floor (pi / arg z steps)
+    physical_time: float  # s, Ball.contact_time, the contact it stands for
+
+    def normal_force(self, depth: float, approach: float, inv_mass: float, dt: float) -> float:
+        """The normal force of one step, as Bullet's contact row with (k, c) gives it:
+        F = k x' + c v' >= 0, with x' = depth + dt v' the penetration the step ends with
+        and v' = approach - dt inv_mass F the approach speed after it (`approach`: the
+        speed the step would end with without the contact; `inv_mass`: the pair's
+        inverse mass along the normal). A contact found before the touch (depth < 0)
+        is the same spring with the damper on v' + depth / dt, Bullet's speculative row."""
+        k, c = self.stiffness, self.damping
+        f = (k * depth + (dt * k + c) * approach + c * min(depth, 0.0) / dt) / (1.0 + dt * inv_mass * (dt * k + c))
+        return max(f, 0.0)
+
+
+def _damping_ratio(e: float) -> float:
+    ln_e = math.log(e)
+    return -ln_e / math.sqrt(math.pi**2 + ln_e**2)
+
+
+def _stepped_pole(k: float, c: float, mass: float, dt: float) -> complex:
+    """Per-step multiplier z of the implicitly stepped contact: Bullet's contact row
+    (erp = dt k / (dt k + c), cfm = 1 / (dt k + c)) solves for F = k x' + c v', the
+    penetration x' = x + dt v' and approach speed v' at the end of the step (backward
+    Euler), so each step multiplies the state by z = 1 / (1 - dt s), s a root of
+    m s^2 + c s + k = 0."""
+    s = (-c + complex(c * c - 4.0 * mass * k) ** 0.5) / (2.0 * mass)
+    if s.imag < 0.0:
+        s = s.conjugate()
+    return 1.0 / (1.0 - dt * s)
+
+
+@lru_cache(maxsize=32)
+def stepped_ball_contact(ball: Ball, dt: float) -> SteppedContact:
+    """(k, c) of the implicitly stepped ball contact: the one that rebounds with
+    ball.restitution and lasts ball.contact_time, MuJoCo's physical contact, at step dt.
+
+    After the contact's half turn (pi / arg z steps) the state is -|z|^(pi / arg z)
+    times what it was, so the stepped rebound is e_d = |z|^(pi / arg z) and the
+    contact lasts dt pi / arg z. The z that gives e and T is |z| = e^(dt / T), arg z
+    = pi dt / T; s = (1 - 1 / z) / dt then gives k = m |s|^2, c = -2 m Re s. Backward
+    Euler damps by itself (|z| = 1 / sqrt(1 + (omega dt)^2) for c = 0), and at 1 ms
+    that is more than e = 0.6 allows at T = 8.9 ms: c would be -4.6 N s/m, which no
+    passive damper (and no PyBullet contactDamping) can be. So the damper is left out
+    (c = 0) and k is the stiffness whose stepped rebound is e by itself: 47.1 kN/m
+    (0.85 of the pressure's 55.3), a 9.8 ms contact. Steps up to 0.9 ms get e and T
+    exactly (0.5 ms: k 56.8 kN/m, c 22.6 N s/m); dt -> 0 gives (ball.stiffness,
+    2 zeta sqrt(k m)), the physical contact."""
+    m, e, T = ball.mass, ball.restitution, ball.contact_time
+    if not 0.0 < e < 1.0:
+        raise ValueError(f"ball restitution must be in (0, 1), got {e}")
+    z = e ** (dt / T) * complex(math.cos(math.pi * dt / T), math.sin(math.pi * dt / T))
+    s = (1.0 - 1.0 / z) / dt
+    k, c = m * abs(s) ** 2, -2.0 * m * s.real
+    if c < 0.0:
+        def rebound(kk: float) -> float:
+            zz = _stepped_pole(kk, 0.0, m, dt)
+            return abs(zz) ** (math.pi / math.atan2(zz.imag, zz.real))
+        # c = 0 at this k rebounds less than c < 0 did; a softer spring turns in more steps of
+        # less damping each, so the rebound rises as k falls.
+        lo, hi, c = 0.0, k, 0.0
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if rebound(mid) > e else (lo, mid)
+        k = 0.5 * (lo + hi)
+    zk = _stepped_pole(k, c, m, dt)
+    arg = math.atan2(zk.imag, zk.real)
+    return SteppedContact(stiffness=k, damping=c, restitution=abs(zk) ** (math.pi / arg),
+                          contact_time=dt * math.pi / arg, physical_time=T)
+
 
 @dataclass(frozen=True)
 class Turf:
@@ -485,7 +580,8 @@ class Scene:
 
 __all__ = [
     "ADULT135", "ADULT135_PK", "ADULT135_PK_GEARED", "Actuator", "Ball", "Geom", "Joint", "JOINT_NAMES",
-    "LEG_JOINTS", "Link", "N_JOINTS", "ROBOT_NAMES", "Robot", "Scene", "Striker", "STRIKER_PARK", "Turf",
+    "LEG_JOINTS", "Link", "N_JOINTS", "ROBOT_NAMES", "Robot", "Scene", "SteppedContact", "Striker", "STRIKER_PARK",
+    "Turf",
     "actuator_map", "actuator_names", "build_adult135_pk", "joint_index", "leg_joint_indices", "leg_servo_count",
-    "robot_by_name",
+    "robot_by_name", "stepped_ball_contact",
 ]

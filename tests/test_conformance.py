@@ -193,6 +193,64 @@ def test_drop_restitution(backend):
         f"{backend.name}: e {min(e):.3f}-{max(e):.3f} over 20 impact phases"
 
 
+def _stepped_drop(bc, scene, height: float) -> float:
+    """A 1 m drop under core.robot.SteppedContact.normal_force alone (the ball on a rigid floor,
+    semi-implicit Euler as every engine steps it, contacts from the speculative distance on):
+    the rebound, sqrt(apex / drop height) as physics_checks.drop measures it."""
+    dt, r, m = scene.timestep, scene.ball.radius, scene.ball.mass
+    z, vz, touched, apex = height, 0.0, False, -math.inf
+    for _ in range(int(round(1.4 / dt))):
+        x = r - z
+        f = bc.normal_force(x, G * dt - vz, 1.0 / m, dt) if x > -0.02 else 0.0
+        touched = touched or f > 0.0
+        vz += dt * (f / m - G)
+        z += dt * vz
+        if touched:
+            apex = max(apex, z)
+    return math.sqrt(max(apex - r, 0.0) / (height - r))
+
+
+def test_stepped_ball_contact():
+    """The compliant ball contact of PyBullet and DART (core.robot.stepped_ball_contact), derived
+    from the ball alone: at 1 ms its stepped rebound is the ball's restitution with no damper and
+    a spring below the pressure stiffness (the implicit step damps by itself); on a fine step it is
+    the physical contact, the pressure stiffness with the damper of e and Ball.contact_time; and a
+    drop under its force law alone rebounds with e at every impact phase."""
+    from kickbench.core.calibration import phase_heights
+    from kickbench.core.robot import Ball, stepped_ball_contact
+    ball = Ball()
+    bc = stepped_ball_contact(ball, 0.001)
+    assert bc.damping == 0.0 and 0.8 < bc.stiffness / ball.stiffness < 0.9
+    assert bc.restitution == pytest.approx(ball.restitution, abs=1e-9)
+    assert ball.contact_time < bc.contact_time < 1.15 * ball.contact_time
+    fine = stepped_ball_contact(ball, 1e-5)
+    ln_e = math.log(ball.restitution)
+    zeta = -ln_e / math.sqrt(math.pi ** 2 + ln_e ** 2)
+    assert fine.stiffness == pytest.approx(ball.stiffness, rel=2e-3)
+    assert fine.damping == pytest.approx(2.0 * zeta * math.sqrt(ball.stiffness * ball.mass), rel=2e-2)
+    assert fine.contact_time == pytest.approx(ball.contact_time, rel=1e-9)
+    half = stepped_ball_contact(ball, 0.0005)  # a step short enough for a damper: e and T exactly
+    assert half.damping > 0.0 and half.contact_time == pytest.approx(ball.contact_time, rel=1e-9)
+    scene = Scene()
+    e = [_stepped_drop(bc, scene, h) for h in phase_heights(ball.radius, 1.0, scene.timestep, 20)]
+    assert max(abs(v - ball.restitution) for v in e) <= 0.01, e
+
+
+@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.engine(n)) for n in ("pybullet", "dart")])
+def test_ball_contact_follows_the_stepped_law(name):
+    """PyBullet (Bullet's contact row with the ball's contactStiffness / contactDamping) and DART
+    (the backend's own ball contact) step the same law: their 1 m drops rebound as the force law
+    alone does at each of 10 impact phases, within 0.002 (measured: DART 1e-16, PyBullet 7e-4, whose
+    partner bodies add Bullet's default contactDamping of 0.1 N s/m)."""
+    from kickbench.core.calibration import phase_heights
+    b = _backend(name)
+    scene = b.scene
+    heights = phase_heights(scene.ball.radius, 1.0, scene.timestep, 10)
+    got = [d.restitution for d in drop_phases(b, 1.0, 10)]
+    want = [_stepped_drop(b.ball_contact, scene, h) for h in heights]
+    assert np.abs(np.array(got) - np.array(want)).max() <= 0.002, (name, np.round(got, 4), np.round(want, 4))
+
+
 @pytest.mark.parametrize("height", [0.5, 1.5])
 def test_drop_restitution_other_heights(backend, height):
     """Restitution holds away from the calibration height (impact at 2.9 and 5.2 m/s)."""

@@ -17,9 +17,9 @@ and the horizontal velocities after the contact are compared with:
   removes slip: J_t <= u / (1/m + r^2/I + 1/M + h_x^2/I_s), the impulse that
   ends the slip (ball translation and rotation, striker translation, and the
   striker's rotation about y, its face h_x ahead of its centre). Spin omega_y =
-  J_t r / I. A hard contact (PyBullet, DART) ends the slip; MuJoCo's soft
-  friction removes only part of it during the short contact (the measured
-  fraction is printed, not asserted).
+  J_t r / I. Every engine's friction ends the slip within the contact (PyBullet's
+  and DART's as a hard friction row bounded by mu times the compliant normal
+  force, MuJoCo's through the ball-robot pairs' 2 ms tangential time constant).
 
 Driven strike (test_driven_strike_contact_duration): a kicking foot is driven
 by its servos while it touches the ball, so the contact's duration decides how
@@ -38,10 +38,14 @@ through to the ball, so c = 1 - d). Averaged over the contact:
 R = 1 - (1/T) int c w / v dt, so with P and Q the free strike's compression
 and rebound (the integrals of w+ / v and w- / v over the window)
 1 - P / T <= R <= 1 + Q / T, and since -e v <= w <= v, 0 <= R <= 1 + e. An
-impulse contact (PyBullet, DART) resolves in one step, with the push of that
-step in the velocity it restitutes: R = 1 + e, T = 1 step. MuJoCo's contact
-lasts ~8 ms (the ball's pressure, core/calibration.py), so the same drive
-gives its ball several times the gain.
+impulse contact resolves in one step, with the push of that step in the
+velocity it restitutes: R = 1 + e, T = 1 step, so a rigid contact passes a few
+times less of the drive than a real ball's (PyBullet and DART had one until
+their ball contact was made compliant: a gain of 0.072 m/s here against
+MuJoCo's 0.386). Every engine's ball contact now lasts ~8-10 ms (MuJoCo's
+soft contact, core/calibration.py; PyBullet's and DART's spring,
+core.robot.stepped_ball_contact), so the same drive gives every ball the same
+gain (within ENGINE_GAIN_TOL).
 
 Every case runs on each engine that imports; a missing engine is skipped with
 the extra that installs it. The timestep is the scene's.
@@ -193,7 +197,7 @@ DRIVEN_MASS, DRIVEN_V, DRIVEN_PUSH = 4.0, 1.5, 200.0
 TOUCH = -1e-6  # m, striker face pressed 1 um into the ball at reset: the contact acts from the first step
 DRIVEN_AFTER = 0.005  # s after the ball's last velocity change (a pushed striker catches up within ~35 ms)
 R_TOL = 0.05  # on R: second order in F and the 1 um start
-ENGINE_GAIN_RATIO = 3.0  # soft (MuJoCo) over impulse (PyBullet, DART) gain
+ENGINE_GAIN_TOL = 0.15  # each engine's gain against MuJoCo's: the compliant contacts pass the same drive
 _driven: dict[str, dict] = {}
 
 
@@ -260,8 +264,8 @@ def _fmt(name: str, d: dict) -> str:
 @pytest.mark.parametrize("name", _engines())
 def test_driven_strike_contact_duration(name):
     """A push during the contact reaches the ball in proportion to the contact's duration (module doc):
-    R = gain / (F T / (M + m)) in the band that the engine's own free strike gives, and the soft contact's
-    (MuJoCo, ~8 ms) gain at least ENGINE_GAIN_RATIO times an impulse contact's (PyBullet, DART, 1 step)."""
+    R = gain / (F T / (M + m)) in the band that the engine's own free strike gives, the contact lasting at
+    least 5 steps (an impulse contact: 1), and every engine's gain within ENGINE_GAIN_TOL of MuJoCo's."""
     d = _driven_result(name)
     msg = _fmt(name, d)
     print(msg)
@@ -269,25 +273,25 @@ def test_driven_strike_contact_duration(name):
     assert d["gain"] > 0.0, msg
     assert d["lo"] - R_TOL <= d["R"] <= d["hi"] + R_TOL, msg
     assert 0.0 <= d["R"] <= 1.0 + d["e"] + R_TOL, msg
-    others = [n for n in ENGINES if n != name and backend_info(n).available]
-    pairs = [(name, o) if name == "mujoco" else (o, name) for o in others if "mujoco" in (name, o)]
-    for soft, hard in pairs:
-        ds, dh = _driven_result(soft), _driven_result(hard)
-        ratio = ds["gain"] / dh["gain"]
-        pmsg = f"gain {soft} / {hard} = {ratio:.2f} (need >= {ENGINE_GAIN_RATIO}); {_fmt(soft, ds)}; {_fmt(hard, dh)}"
+    assert d["steps"] >= 5, msg
+    if name != "mujoco" and backend_info("mujoco").available:
+        ref = _driven_result("mujoco")
+        ratio = d["gain"] / ref["gain"]
+        pmsg = f"gain {name} / mujoco = {ratio:.3f} (need 1 +- {ENGINE_GAIN_TOL}); {msg}; {_fmt('mujoco', ref)}"
         print(pmsg)
-        assert ratio >= ENGINE_GAIN_RATIO, pmsg
+        assert abs(ratio - 1.0) <= ENGINE_GAIN_TOL, pmsg
 
 
-# How the engines resolve an impact (docs/kicks.md, "Across engines"): MuJoCo softly, over
-# the ball's physical ~9 ms, PyBullet and DART as one stiff impulse. Since MuJoCo's ball-robot
-# pairs got a 2 ms tangential time constant (core.mjcf.IMPACT_FRICTION_TIMECONST) every
-# engine stops a grazing strike's slip, as rigid-body friction does; only the duration differs.
-SOFT_IMPACT = {"mujoco": True, "pybullet": False, "dart": False}
+# How the engines resolve an impact (docs/kicks.md, "Across engines"): every engine over the
+# ball's ~9 ms (MuJoCo's soft contact; PyBullet's and DART's compliant ball contact, which
+# replaced one stiff impulse), and, since MuJoCo's ball-robot pairs got a 2 ms tangential time
+# constant (core.mjcf.IMPACT_FRICTION_TIMECONST), every engine stops a grazing strike's slip, as
+# rigid-body friction does.
+CONTACT_STEPS = (5, 12)  # a ~9 ms contact at the 1 ms step; a rigid contact: 1-3
 
 
 @pytest.mark.parametrize("name", _engines())
-def test_engines_resolve_a_grazing_impact_differently(name):
+def test_engines_resolve_a_grazing_impact_alike(name):
     mass, v, u = 4.0, 2.0, 0.5
     b = _backend(name, mass)
     sc = b.scene
@@ -298,10 +302,7 @@ def test_engines_resolve_a_grazing_impact_differently(name):
     vb, wb, vs, steps = _strike(b, v, u=u)
     share = wb[1] / w_stick  # share of the slip the impact removed
     assert 0.95 < share < 1.02, f"{name}: slip removed {share:.3f}"
-    if SOFT_IMPACT[name]:
-        assert steps >= 5, f"{name}: {steps} contact steps"
-    else:
-        assert steps <= 3, f"{name}: {steps} contact steps"
+    assert CONTACT_STEPS[0] <= steps <= CONTACT_STEPS[1], f"{name}: {steps} contact steps"
 
 
 def _rigid_edge_impact(m, r, inertia, mass, i_s, hx, hz, e, mu, v, d):
