@@ -101,7 +101,7 @@ FIDELITY: dict[str, str] = {
     "collision detector": "robot-floor: Bullet (native capsules; FCL would replace capsules by spheres)",
     "capsule": "CapsuleShape (height = cylinder part, as in core.urdf)",
     "contact duration": "a compliant ball contact of 9-10 steps (the stepped spring: 9.8 ms; a real ball: 8-12 ms; MuJoCo's soft "
-                        "contact 8-12 steps), so a foot's drive during the contact reaches the ball as on MuJoCo: a "
+                        "contact: 7-8 steps in a 1 m drop, 8-12 in the strikes), so a foot's drive during the contact reaches the ball as on MuJoCo: a "
                         "200 N push on a 4 kg striker at 1.5 m/s adds 0.413 m/s to the ball's exit speed (2.157 -> "
                         "2.570 m/s), MuJoCo 0.386 (tests/test_strike.py::test_driven_strike_contact_duration; the "
                         "rigid one-step contact this replaced: 0.072). The stepped spring is 0.85 of the pressure "

@@ -57,9 +57,10 @@ FOOT_CONTACT_DISTANCE = 1e-3  # m: a foot closer than this to the floor touches 
 # touch (distance d > 0) asks for F = k (h v' - d) + c (v' - d / h): the same
 # spring on the penetration the step would end with, so the contact starts in
 # the step in which the ball reaches the surface, whatever the impact's phase
-# (processing only touching contacts, as the hard contact did, let the first
-# step's penetration vary with the phase: e 0.58-0.66 at 1 m). Contacts are kept
-# up to BALL_SPECULATIVE_DISTANCE, Bullet's contact-breaking threshold: 20 mm,
+# (processing only touching contacts, as the hard contact did, lets the first
+# step's penetration vary with the phase: e 0.602-0.665 over 20 phases of a 1 m
+# drop, against 0.593-0.602 with them). Contacts are kept up to
+# BALL_SPECULATIVE_DISTANCE, Bullet's contact-breaking threshold: 20 mm,
 # a step's travel at 20 m/s. The partner's default contactDamping (0.1 N s/m)
 # adds to the ball's.
 BALL_SPECULATIVE_DISTANCE = 0.02
@@ -94,7 +95,7 @@ FIDELITY: dict[str, str] = {
     "capsule": "native capsule",
     "linear/angular body damping": "set to 0 (PyBullet default 0.04)",
     "contact duration": "a compliant ball contact of 9-10 steps (the stepped spring: 9.8 ms; a real ball: 8-12 ms; MuJoCo's soft "
-                        "contact 8-12 steps), so a foot's drive during the contact reaches the ball as on MuJoCo: a "
+                        "contact: 7-8 steps in a 1 m drop, 8-12 in the strikes), so a foot's drive during the contact reaches the ball as on MuJoCo: a "
                         "200 N push on a 4 kg striker at 1.5 m/s adds 0.412 m/s to the ball's exit speed (2.156 -> "
                         "2.568 m/s), MuJoCo 0.386 (tests/test_strike.py::test_driven_strike_contact_duration; the "
                         "rigid one-step contact this replaced: 0.072). The stepped spring is 0.85 of the pressure "

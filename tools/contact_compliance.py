@@ -60,7 +60,7 @@ def distances(be, sc, ctrl, trials: int) -> dict:
     names = [w.name for w in sc.walks] + [k.name for k in sc.kicks]
     out = {}
     for kick in sc.kicks:
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         rows = [run_kick(be, sc, kick, 0, t, trial_seed(sc, names.index(kick.name), 0, t), controller=ctrl)
                 for t in range(trials)]
         d = [r.ball_distance_m for r in rows]
@@ -68,7 +68,7 @@ def distances(be, sc, ctrl, trials: int) -> dict:
                               falls=sum(r.fell for r in rows), errors=sum(not r.ok for r in rows),
                               foot=float(np.nanmean([r.foot_speed_at_contact_mps for r in rows])),
                               spin=float(np.nanmean([r.ball_spin_ratio_after_contact for r in rows])),
-                              wall_per_trial=(time.perf_counter() - t0) / trials)
+                              cpu_per_trial=(time.process_time() - t0) / trials)
     return out
 
 
@@ -128,9 +128,9 @@ def main(argv=None):
               "| engine | " + " | ".join(cases) + " |", "|---|" + "---|" * len(cases)]
     for name, res in engines.items():
         lines.append(f"| {name} | " + " | ".join(f"{res[c]['foot']:.2f} / {res[c]['spin']:+.2f}" for c in cases) + " |")
-    lines += ["", "Wall time per trial (s, one process): " + ", ".join(
-        f"{n} {np.mean([engines[n][c]['wall_per_trial'] for c in cases]):.2f}" for n in engines)
-        + f"; all trials {time.perf_counter() - t0:.0f} s."]
+    lines += ["", "CPU time per trial (s, one process): " + ", ".join(
+        f"{n} {np.mean([engines[n][c]['cpu_per_trial'] for c in cases]):.2f}" for n in engines)
+        + f"; wall time of the whole run {time.perf_counter() - t0:.0f} s."]
     text = "\n".join(lines) + "\n"
     print(text)
     if args.out:
