@@ -433,7 +433,7 @@ class Ball:
     radius: float = 0.11
     mass: float = 0.43
     restitution: float = 0.6  # normal, ball-turf and ball-robot; each engine is checked against it by a drop test
-    pressure: float = 0.8e5  # Pa, gauge (FIFA: 0.6-1.1 atm); sets the soft engines' contact stiffness
+    pressure: float = 0.8e5  # Pa, gauge (FIFA: 0.6-1.1 atm); sets every engine's ball contact stiffness (`stiffness`)
 
     @property
     def inertia(self) -> float:
@@ -504,8 +504,8 @@ def stepped_ball_contact(ball: Ball, dt: float) -> SteppedContact:
     contact lasts dt pi / arg z. The z that gives e and T is |z| = e^(dt / T), arg z
     = pi dt / T; s = (1 - 1 / z) / dt then gives k = m |s|^2, c = -2 m Re s. Backward
     Euler damps by itself (|z| = 1 / sqrt(1 + (omega dt)^2) for c = 0), and at 1 ms
-    that is more than e = 0.6 allows at T = 8.9 ms: c would be -4.6 N s/m, which no
-    passive damper (and no PyBullet contactDamping) can be. So the damper is left out
+    that is more than e = 0.6 allows at T = 8.9 ms: c would be -5.5 N s/m (k 58.0
+    kN/m), which no passive damper (and no PyBullet contactDamping) can be. So the damper is left out
     (c = 0) and k is the stiffness whose stepped rebound is e by itself: 47.1 kN/m
     (0.85 of the pressure's 55.3), a 9.8 ms contact. Steps up to 0.9 ms get e and T
     exactly (0.5 ms: k 56.8 kN/m, c 22.6 N s/m); dt -> 0 gives (ball.stiffness,
