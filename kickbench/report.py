@@ -439,13 +439,13 @@ def write_report(directory: Path, title: str | None = None, require_run_json: bo
               "- The gait is open-loop in position (no footstep adaptation from the measured state); walking in "
               "place drifts by centimetres per step.",
               "- Ball restitution 0.6 (turf and foot), ball-turf friction 0.8 and rolling deceleration 0.30 m/s^2 "
-              "are stated defaults, not measured on a real pitch. MuJoCo and MJX resolve each ball impact over "
-              "its physical duration (about 9 ms); PyBullet and DART as one impulse, so a servo-driven foot pushes "
-              "the ball for longer on MuJoCo, and a foot that rises through the impact launches it higher and with "
-              "less backspin there than on PyBullet and DART (the spin ratio in the distance-budget table). A rigid "
-              "striker's impact is the same on all three (tests/test_strike.py: edge and grazing strikes against "
-              "rigid-body friction); the driven, rising foot's is not (docs/kicks.md, \"Across engines\"). The "
-              "robot's foot speeds agree across engines; the ball's launch does not.",
+              "are stated defaults, not measured on a real pitch. Every engine resolves a ball impact over its "
+              "physical duration (about 9 ms): MuJoCo and MJX by their soft contact, PyBullet by the ball's "
+              "contactStiffness / contactDamping and DART by the backend's own penalty contact, both derived from "
+              "the ball (core.robot.stepped_ball_contact; docs/backends.md, \"The ball's contact\"). A rigid "
+              "striker's impact and a driven striker's push agree across engines (tests/test_strike.py); for a "
+              "foot that rises through the impact MuJoCo's ball still leaves a few per cent faster and higher "
+              "(the distance-budget table).",
               "- The ball is placed x_b ahead of the kicking foot's measured tip when the kick step begins, as a "
               "robot that has approached the ball would see it; placement noise is added then.",
               "- After a fall, CPU backends keep simulating and measure the ball where it stops; MJX freezes the "
