@@ -147,9 +147,10 @@ class Controller:
         off = r_trunk @ xp.asarray(self.com_offset)
         trunk = xp.asarray([cx[0] - off[0], cy[0] - off[1], 0.0 * cx[0] + cfg.hip_height + HIP_DROP])
 
-        # Kick offsets on the swing foot (sagittal, along the foot's heading).
+        # Kick offsets on the swing foot, in the foot's frame: dx along its heading, dy to
+        # its left (zero for a sagittal kick: docs/kicks.md, "Lateral and omnidirectional").
         k, tau, _ = phase
-        dx, dz, dknee = kicks.swing_offset(xp, plan.kick_kind[k], plan.kick_param[k], tau)
+        dx, dy, dz, dknee = kicks.kick_offset(xp, plan.kick_kind[k], plan.kick_param[k], tau)
         swing_left = plan.swing[k] == 0
         swing_right = plan.swing[k] == 1
 
@@ -164,9 +165,11 @@ class Controller:
             f = feet[i]
             fyaw = f[3]
             ddx = xp.where(is_swing, dx, 0.0)
+            ddy = xp.where(is_swing, dy, 0.0)
             ddz = xp.where(is_swing, dz, 0.0)
             heading = xp.asarray([xp.cos(fyaw), xp.sin(fyaw), 0.0 * fyaw])
-            centre = xp.asarray([f[0] + heading[0] * ddx, f[1] + heading[1] * ddx, f[2] + ANKLE_TO_SOLE + ddz])
+            centre = xp.asarray([f[0] + heading[0] * ddx - heading[1] * ddy, f[1] + heading[1] * ddx + heading[0] * ddy,
+                                 f[2] + ANKLE_TO_SOLE + ddz])
             ankle_w = centre - heading * FOOT_X_OFFSET
             r_foot_w = rot_z(xp, fyaw)
             ankle_rel = r_trunk.T @ (ankle_w - trunk) - xp.asarray(hip_point(side))

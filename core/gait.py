@@ -65,7 +65,8 @@ def plan_steps(n_steps: int, velocity: Sequence[float] = (0.0, 0.0, 0.0),
                cfg: GaitConfig = GaitConfig(), first_swing: int = LEFT,
                durations: dict[int, float] | None = None, kicks: dict[int, tuple[int, np.ndarray]] | None = None,
                start: Sequence[float] = (0.0, 0.0, 0.0), pad_to: int | None = None,
-               hold: Sequence[int] = (), lifts: dict[int, float] | None = None) -> Plan:
+               hold: Sequence[int] = (), lifts: dict[int, float] | None = None,
+               velocities: dict[int, Sequence[float]] | None = None) -> Plan:
     """Plan `n_steps` walking steps at `velocity` = (vx, vy, yaw rate) in the
     robot frame, then a closing step and a stand.
 
@@ -73,7 +74,8 @@ def plan_steps(n_steps: int, velocity: Sequence[float] = (0.0, 0.0, 0.0),
     `kicks` maps a walking step index to (kick kind, kick parameter vector) and
     that step then swings the kick (core/kicks.py). Steps in `hold` do not advance:
     their swing foot lands beside the support foot (the kick step); `lifts` overrides
-    single steps' swing height. Lateral and turning motion
+    single steps' swing height; `velocities` overrides single steps' (vx, vy, yaw rate)
+    (a walk-turn before a kick: kickbench.kick_trial). Lateral and turning motion
     happen on steps whose swing foot leads the motion, so the feet never cross.
     """
     if n_steps < 0:
@@ -81,6 +83,7 @@ def plan_steps(n_steps: int, velocity: Sequence[float] = (0.0, 0.0, 0.0),
     durations = durations or {}
     kicks = kicks or {}
     lifts = lifts or {}
+    velocities = velocities or {}
     t_nom = cfg.step_time
     ds_nom = cfg.double_support * t_nom
     centre = np.asarray(start, float)
@@ -90,7 +93,6 @@ def plan_steps(n_steps: int, velocity: Sequence[float] = (0.0, 0.0, 0.0),
     rows.append(dict(dur=cfg.stand_time, ds=0.0, swing=NO_SWING, f0=feet.copy(), f1=feet.copy(),
                      z0=mid, z1=mid, lift=0.0, kind=0, kp=np.zeros(KICK_PARAMS)))
     zmp = mid
-    vx, vy, wz = (float(v) for v in velocity)
     side = first_swing
     for k in range(1, n_steps + 2 if n_steps > 0 else 1):  # no steps: stand, no closing step
         closing = k == n_steps + 1 or k in hold
@@ -98,6 +100,7 @@ def plan_steps(n_steps: int, velocity: Sequence[float] = (0.0, 0.0, 0.0),
         if dur <= ds_nom:
             raise ValueError(f"step {k}: duration {dur:.3f} s must exceed the double support {ds_nom:.3f} s")
         # Advance of the body centre for this step; lateral/turn only when leading.
+        vx, vy, wz = (float(v) for v in velocities.get(k, velocity))
         lead = 1.0 if side == LEFT else -1.0
         adv_x = 0.0 if closing else vx * t_nom
         adv_y = 0.0 if closing else (2.0 * vy * t_nom if vy * lead > 0 else 0.0)

@@ -55,21 +55,29 @@ class PlanDerivation:
         return asdict(self)
 
 
-def swing_pose(side: str, theta: float, z_h: float, r_b: float, foot_y: float) -> np.ndarray:
+def swing_pose(side: str, theta: float, z_h: float, r_b: float, foot_y: float, beta: float = 0.0) -> np.ndarray:
     """Leg joint angles (6,) with the swing foot on Eq. 9's circle at swing angle theta,
-    the foot flat, the trunk upright over the stance: the controller's own IK."""
+    the foot flat, the trunk upright over the stance: the controller's own IK. `beta`
+    turns the circle's plane about the vertical through the hip (rad, + = left; 0 is the
+    sagittal kick): the foot moves R sin theta along (cos beta, sin beta) and rises
+    R (1 - cos theta)."""
     from .kinematics import leg_ik, standing_ankle
     radius = z_h - r_b
-    ankle = standing_ankle(side, z_h, foot_y) + np.array([radius * math.sin(theta), 0.0, radius * (1.0 - math.cos(theta))])
+    along = radius * math.sin(theta)
+    ankle = standing_ankle(side, z_h, foot_y) + np.array([along * math.cos(beta), along * math.sin(beta),
+                                                           radius * (1.0 - math.cos(theta))])
     q, ok = leg_ik(np, ankle, np.eye(3))
     if not ok:
         raise ValueError(f"swing angle {theta:.3f} rad puts the foot beyond the straight leg (hip height {z_h} m)")
     return np.asarray(q, float)
 
 
-def swing_rates(side: str, theta: float, z_h: float, r_b: float, foot_y: float, h: float = 1e-5) -> np.ndarray:
-    """dq / dtheta (6 leg joints) along Eq. 9's circle, by central differences of the IK."""
-    return (swing_pose(side, theta + h, z_h, r_b, foot_y) - swing_pose(side, theta - h, z_h, r_b, foot_y)) / (2 * h)
+def swing_rates(side: str, theta: float, z_h: float, r_b: float, foot_y: float, h: float = 1e-5,
+                beta: float = 0.0) -> np.ndarray:
+    """dq / dtheta (6 leg joints) along Eq. 9's circle (turned by beta), by central
+    differences of the IK."""
+    return (swing_pose(side, theta + h, z_h, r_b, foot_y, beta) - swing_pose(side, theta - h, z_h, r_b, foot_y, beta)) \
+        / (2 * h)
 
 
 def leg_gravity_torque(robot, side: str, q_full: np.ndarray) -> float:
@@ -143,3 +151,242 @@ def derive_max_impulse(robot, side: str, q_pose: np.ndarray, r_b: float, x_b: fl
                                 omega_ceiling=ceiling, leg_inertia=inertia, gravity_torque=tau_g, tau_h=tau_h,
                                 omega_k=kick.omega_k, alpha_k=kick.alpha_k, theta_ext=theta_ext, t_k=kick.t_k,
                                 f_g=1.0 / kick.t_k)
+
+
+
+# --- Lateral and omnidirectional (docs/kicks.md, "Lateral and omnidirectional") -----------
+FOOT_CLEARANCE = 0.02  # m: the smallest planned gap between the kicking foot and the stance foot (the Prepare overshoots its plan by about 1 cm on MuJoCo)
+
+
+def outward(side: str) -> float:
+    """+1 where the foot frame's left (+y) points away from the other leg (left leg), -1 (right)."""
+    return 1.0 if side == "left" else -1.0
+
+
+def kick_beta(side: str, direction: float) -> float:
+    """The kick direction in the foot frame (rad, + = left) for a target `direction` (rad,
+    0 = forward, pi/2 = sideways outwards, on the kicking foot's side)."""
+    return outward(side) * float(direction)
+
+
+def strike_point(side: str, direction: float) -> np.ndarray:
+    """(x, y) in the foot frame, from the ankle point, of the foot's point that meets a
+    ball kicked towards `direction` (rad, 0 .. pi/2 outwards), i.e. the point of the foot
+    box's outline that leads in that direction: the tip's centre at 0 (the sagittal x_b's
+    reference), the outer side's centre at pi/2, and the front-outer vertical edge in
+    between (every box point with an outward normal between forward and outwards: the ball
+    placed along the direction from that edge is struck along the direction, where a face
+    would push it along its own normal)."""
+    from .robot import FOOT_TIP_X, FOOT_WIDTH, FOOT_X_OFFSET
+    lateral = outward(side) * FOOT_WIDTH / 2
+    if direction <= 1e-9:
+        return np.array([FOOT_TIP_X, 0.0])
+    if direction >= math.pi / 2 - 1e-9:
+        return np.array([FOOT_X_OFFSET, lateral])
+    return np.array([FOOT_TIP_X, lateral])
+
+
+def inward_room(foot_y: float, clearance: float = FOOT_CLEARANCE) -> float:
+    """How far (m) the kicking foot may move towards the stance foot from its place beside
+    it (feet at +-foot_y) and keep `clearance` between the two foot boxes. No engine here
+    collides the robot with itself (MuJoCo's robot geoms share one contact type; the
+    URDF engines' self-collision is off), so a swing that crossed the stance foot would
+    pass through it unseen: the plan keeps out."""
+    from .robot import FOOT_WIDTH
+    return 2.0 * foot_y - FOOT_WIDTH - clearance
+
+
+@dataclass(frozen=True)
+class DirectionalDerivation(PlanDerivation):
+    """PlanDerivation of a kick swung in the plane turned to `direction`. c_hip is the
+    thigh's rotation rate per unit swing rate (|omega_l|), leg_inertia the leg's inertia
+    about that rotation's axis (`swing_axis`), gravity_torque and tau_h the weight and the
+    torque left about it for the acceleration (tau_h = alpha_k c_hip I_l, as in the
+    sagittal plan, whose numbers these are at direction 0)."""
+
+    direction: float  # target, rad: 0 forward, pi/2 outwards
+    beta: float  # the same in the foot frame (+ = left)
+    swing_axis: tuple  # unit axis of the thigh's rotation (trunk frame)
+    hip_rates: tuple  # (hip yaw, hip roll, hip pitch) dq / dtheta at theta_k
+    joint_alpha: dict  # hip joint -> the acceleration its own actuators allow at omega_k, rad/s^2 (Eq. 4 per joint)
+    theta_pre_min: float  # the Prepare's deepest swing angle the stance foot's clearance allows, rad (-inf: none)
+    inward_travel: float  # the planned foot's travel towards the stance foot in the Prepare, m
+    joint_extremes: dict  # leg joint -> (min, max) over theta_pre .. theta_post, knee modifier included
+    limited_by: str  # what stops a faster omega_k: "kick step", "clearance", "joint <name>", "torque", "ceiling"
+
+
+def joint_swing_torque(robot, joint: str, omega, servo=None) -> float:
+    """Torque the motors give joint `joint` turning at `omega` (rad/s, magnitude), every
+    other joint held: sum over motors a of |A[a, j]| envelope_a(|A[a, j]| omega), the
+    actuators' torque-speed lines mapped by A^T (core.servo.hip_swing_torque for any
+    joint; a linkage does no work). Hip pitch on adult135_pk: thigh + shank (8 servos);
+    hip roll: its 2 servos."""
+    from .robot import JOINT_NAMES
+    from .servo import servo_params
+    servo = servo or servo_params(robot)
+    j = JOINT_NAMES.index(joint)
+    A = np.eye(len(JOINT_NAMES)) if servo.A is None else np.asarray(servo.A)
+    stall, no_load = np.asarray(servo.stall, float), np.asarray(servo.no_load, float)
+    c = np.abs(A[:, j])
+    motor = np.isfinite(stall) & (c > 0)
+    return float(np.sum(c[motor] * stall[motor] * np.clip(1.0 - c[motor] * abs(float(omega)) / no_load[motor], 0.0, 1.0)))
+
+
+def _inertia_tensor(robot, names, q: dict, point) -> np.ndarray:
+    """Composite inertia tensor (3, 3, trunk frame) of the links `names` about `point`,
+    each with its joint's armature held as link inertia (kinematics.composite_inertia)."""
+    from .kinematics import link_frames
+    from .urdf import inertia_with_armature
+    frames = link_frames(q, robot=robot)
+    total = np.zeros((3, 3))
+    for name in names:
+        link = robot.link(name)
+        pos, rot = frames[name]
+        d = pos + rot @ np.asarray(link.com) - np.asarray(point, float)
+        total += rot @ np.diag(inertia_with_armature(link)) @ rot.T + link.mass * (float(d @ d) * np.eye(3) - np.outer(d, d))
+    return total
+
+
+def derive_directional(robot, side: str, q_pose: np.ndarray, r_b: float, x_b: float, z_h: float, foot_y: float,
+                       placement_sd: float, f_g: float = PAPER_KICK_STEP_HZ, direction: float = 0.0,
+                       clearance: float = FOOT_CLEARANCE) -> tuple[MaxImpulseKick, DirectionalDerivation]:
+    """The paper's kick towards `direction` (rad: 0 forward, pi/2 sideways outwards), the
+    ball x_b from the foot's strike point (`strike_point`) along it, from the robot model.
+
+    Eqs. 1-9 with one swing angle theta in the vertical plane through the hip turned to
+    the direction (Eq. 9's circle laid along it, the foot flat, the controller's IK):
+    - Eq. 1: theta_k = atan2(x_b - r_b, z_h - r_b), x_b measured from the strike point;
+    - Eq. 4, joint by joint: the hip joints turn at v_j = dq_j / dtheta (roll and pitch,
+      from the IK, the knee held by the modifier; the ankle keeping the foot flat is left
+      out as in the sagittal plan), so the leg turns at omega_l = sum_j v_j a_j per unit
+      swing rate. A constant swing acceleration alpha needs, about joint axis a_j,
+      |a_j . I omega_l| alpha plus the leg's weight about it, where I is the leg's
+      composite inertia about the hip point (the hip roll link's own for the roll and yaw
+      shares); each joint's actuators give joint_swing_torque(j, |v_j| omega) there. The
+      kick's alpha_k is the smallest joint's (tau_j - tau_g,j) / |a_j . I omega_l|: the
+      hip pitch's on a forward kick (exactly derive_max_impulse's (tau_h - tau_g) / (c I_l)
+      at direction 0), the hip roll's (2 servos against the pitch's 8) sideways.
+    - omega_k: the fastest swing below the actuators' ceiling whose t_k fits 1 / f_g, whose
+      Prepare keeps `clearance` to the stance foot (the foot moves R sin|theta_pre|
+      sin(direction) towards it), and whose swing from theta_pre to theta_post keeps every
+      leg joint (knee modifier included) inside the robot's limits, hip roll above all.
+    - theta_ext and the knee modifier as in derive_max_impulse."""
+    from .kinematics import hip_point, link_frames
+    from .robot import JOINT_NAMES, LEG_JOINTS, leg_joint_indices
+    from .servo import servo_params
+    if x_b <= r_b:
+        raise ValueError(f"x_b ({x_b} m) must exceed the ball radius ({r_b} m): the ball would overlap the foot")
+    if not 0.05 <= f_g <= 2.4:
+        raise ValueError(f"kick_step_hz must be in [0.05, 2.4] Hz (a kick step no faster than the gait), got {f_g}")
+    if not -1e-12 <= direction <= math.pi / 2 + 1e-12:
+        raise ValueError(f"direction must be in [0, pi/2] rad (forward to sideways outwards), got {direction}")
+    beta = kick_beta(side, direction)
+    radius = z_h - r_b
+    theta_k = math.atan2(x_b - r_b, radius)
+    rates = swing_rates(side, theta_k, z_h, r_b, foot_y, beta=beta)
+    kappa = float(rates[3])
+    rates[3] = 0.0  # the knee modifier holds the knee at impact
+
+    servo = servo_params(robot)
+    legs = leg_joint_indices(side)
+    A = np.eye(len(JOINT_NAMES)) if servo.A is None else np.asarray(servo.A)
+    no_load = np.asarray(servo.no_load, float)
+    q_rate = np.zeros(len(JOINT_NAMES))
+    q_rate[legs] = rates
+    act_rate = np.abs(A @ q_rate)
+    motor = np.isfinite(no_load) & (act_rate > 1e-9)
+    ceiling = float(np.min(no_load[motor] / act_rate[motor]))
+
+    p = side[0]
+    q = dict(zip(JOINT_NAMES, q_pose))
+    frames = link_frames(q, robot=robot)
+    axes = [frames["trunk"][1] @ np.array([0.0, 0.0, 1.0]),  # hip yaw, roll, pitch axes in the pose
+            frames[f"{p}_hip_yaw_link"][1] @ np.array([1.0, 0.0, 0.0]),
+            frames[f"{p}_hip_roll_link"][1] @ np.array([0.0, 1.0, 0.0])]
+    hip = hip_point(side)
+    below = [f"{p}_thigh", f"{p}_shank", f"{p}_ankle_link", f"{p}_foot"]
+    w_leg = sum(rates[j] * axes[j] for j in range(3))  # the thigh's rotation per unit swing rate
+    w_roll_link = rates[0] * axes[0] + rates[1] * axes[1]
+    momentum = _inertia_tensor(robot, below, q, hip) @ w_leg  # angular momentum about the hip per unit swing rate
+    momentum_roll = momentum + _inertia_tensor(robot, [f"{p}_hip_roll_link"], q, hip) @ w_roll_link
+    momentum_yaw = momentum_roll + _inertia_tensor(robot, [f"{p}_hip_yaw_link"], q, hip) @ (rates[0] * axes[0])
+    lever = [float(axes[0] @ momentum_yaw), float(axes[1] @ momentum_roll), float(axes[2] @ momentum)]
+    c_swing = float(np.linalg.norm(w_leg))
+    inertia_path = float(w_leg @ momentum)  # omega_l^T I omega_l, the swing's own inertia (for the report)
+    q_k = np.array(q_pose, float)
+    q_k[legs] = swing_pose(side, theta_k, z_h, r_b, foot_y, beta)
+    frames_k = link_frames(dict(zip(JOINT_NAMES, q_k)), robot=robot)
+    hold = np.zeros(3)  # torque about the hip holding the leg's weight at theta_k (sum m g (r x z))
+    for name in below:
+        link = robot.link(name)
+        pos, rot = frames_k[name]
+        hold += link.mass * G * np.cross(pos + rot @ np.asarray(link.com) - hip, np.array([0.0, 0.0, 1.0]))
+    names = [f"{p}_hip_yaw", f"{p}_hip_roll", f"{p}_hip_pitch"]
+    # the weight each moving joint's actuators must hold along its motion (>= 0, as derive_max_impulse)
+    weight = [max(float(np.sign(rates[j]) * (axes[j] @ hold)), 0.0) for j in range(3)]
+    driven = [j for j in range(3) if abs(lever[j]) > 1e-9 and abs(rates[j]) > 1e-6]
+    theta_ext = 2.0 * placement_sd / radius
+    room = inward_room(foot_y, clearance)
+    towards = math.sin(direction)  # share of the swing line pointing at the stance foot (Prepare: backwards)
+    theta_pre_min = -math.asin(room / (radius * towards)) if towards > 1e-9 and room < radius * towards else -math.inf
+    limits = {j: (robot.joint(f"{p}_{j}").lower, robot.joint(f"{p}_{j}").upper) for j in LEG_JOINTS}
+
+    def joint_alpha(omega):
+        return {names[j]: (joint_swing_torque(robot, names[j], abs(rates[j]) * omega, servo) - weight[j]) / abs(lever[j])
+                for j in driven}
+
+    def plan(omega):
+        alpha = min(joint_alpha(omega).values())
+        return alpha, MaxImpulseKick(r_b=r_b, x_b=x_b, z_h=z_h, omega_k=omega, alpha_k=alpha, theta_ext=theta_ext,
+                                     knee_gain=-kappa, direction=beta)
+
+    def extremes(k):
+        out = {}
+        for th in ((k.theta_pre, k.theta_post) if k.prepare else (0.0, k.theta_post)):
+            ql = swing_pose(side, th, z_h, r_b, foot_y, beta)
+            ql[3] += k.knee_gain * th
+            for j, v in zip(LEG_JOINTS, ql):
+                lo, hi = out.get(j, (math.inf, -math.inf))
+                out[j] = (min(lo, float(v)), max(hi, float(v)))
+        return out
+
+    def failure(omega):  # what keeps omega from being the kick's speed ("" when it fits)
+        if omega > ceiling * (1.0 + 1e-12):
+            return "ceiling"
+        alpha, k = plan(omega)
+        if alpha <= 0.0:
+            return "torque"
+        if k.t_k > 1.0 / f_g:
+            return "kick step"
+        if k.prepare and k.theta_pre < theta_pre_min:
+            return "clearance"
+        try:
+            ext = extremes(k)
+        except ValueError:
+            return "joint reach"
+        for j, (lo, hi) in ext.items():
+            if lo < limits[j][0] or hi > limits[j][1]:
+                return f"joint {p}_{j}"
+        return ""
+
+    grid = np.linspace(0.02, 1.0, 500) * ceiling
+    ok = [w for w in grid if not failure(w)]
+    if not ok:
+        raise ValueError(f"robot {robot.name!r}: no maximum-impulse kick towards {math.degrees(direction):.1f} deg "
+                         f"fits a {f_g} Hz kick step ({failure(grid[0])} at the slowest swing)")
+    lo = float(max(ok))
+    hi = min(lo + float(grid[1] - grid[0]), ceiling)
+    limited = failure(hi) or "ceiling"
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if not failure(mid) else (lo, mid)
+    alpha, kick = plan(lo)
+    i_l = inertia_path / (c_swing * c_swing)
+    return kick, DirectionalDerivation(
+        kappa=kappa, knee_gain=-kappa, c_hip=c_swing, actuator_ratio=float(act_rate[motor].max()),
+        omega_ceiling=ceiling, leg_inertia=i_l, gravity_torque=float(sum(weight[j] * abs(rates[j]) for j in range(3))) / c_swing,
+        tau_h=alpha * c_swing * i_l, omega_k=kick.omega_k, alpha_k=kick.alpha_k, theta_ext=theta_ext, t_k=kick.t_k,
+        f_g=1.0 / kick.t_k, direction=float(direction), beta=beta, swing_axis=tuple(float(v) for v in w_leg / c_swing),
+        hip_rates=tuple(float(v) for v in rates[:3]), joint_alpha=joint_alpha(kick.omega_k), theta_pre_min=theta_pre_min,
+        inward_travel=radius * math.sin(-kick.theta_pre) * towards if kick.prepare else 0.0,
+        joint_extremes=extremes(kick), limited_by=limited)

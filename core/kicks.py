@@ -56,6 +56,16 @@ c_back = peak - w; the forward bump falls over w_fall = min(w, 1 - peak) after i
 it is over at touch-down: a smooth backswing, then a forward swing that peaks at `peak`,
 added to the gait's normal swing trajectory. Amplitude and timing are parameters;
 tools/tune_kick.py (kickbench/tuning.py) searches them for the strongest kick that does not fall.
+
+Direction (the lateral and omnidirectional kicks, docs/kicks.md)
+-----------------------------------------------------------------
+Both kicks' horizontal offset runs along one horizontal direction of the foot frame,
+beta = param[DIRECTION] (rad, + = the foot's left): `kick_offset` returns
+(dx, dy, dz, dknee) with (dx, dy) = offset (cos beta, sin beta). For the maximum-impulse
+kick this is Eq. 9's foot circle turned about the vertical through the hip into the
+target direction: x_o, z_o of Eq. 9 with x_o laid along (cos beta, sin beta). beta = 0
+(every kick planned before directions existed: the slot was zero) is the sagittal
+kick, bit for bit (cos 0 = 1, sin 0 = 0).
 """
 from __future__ import annotations
 
@@ -68,6 +78,7 @@ from .xputil import clip
 
 NONE, MAX_IMPULSE, WAVEFORM = 0, 1, 2
 N_PARAM = 16
+DIRECTION = 15  # param slot of the kick direction beta in the foot frame (rad, + = left)
 
 
 @dataclass(frozen=True)
@@ -81,6 +92,7 @@ class MaxImpulseKick:
     alpha_k: float
     theta_ext: float
     knee_gain: float = 0.0
+    direction: float = 0.0  # beta: the swing plane's direction in the foot frame (rad, + = left; 0 sagittal)
 
     @property
     def radius(self) -> float:
@@ -181,6 +193,7 @@ class MaxImpulseKick:
         p[10] = self.alpha_k
         p[11] = self.radius
         p[12] = self.knee_gain
+        p[DIRECTION] = self.direction
         return p
 
 
@@ -244,8 +257,27 @@ def waveform_offset(xp, param, tau):
     return dx, lift * fb
 
 
+def with_direction(param: np.ndarray, beta: float) -> np.ndarray:
+    """A copy of a packed kick parameter vector whose horizontal offset runs along
+    beta (rad, foot frame, + = left) instead of the foot's forward axis."""
+    p = np.array(param, float)
+    p[DIRECTION] = float(beta)
+    return p
+
+
+def kick_offset(xp, kind, param, tau):
+    """(dx, dy, dz, dknee) of the kick step's swing foot at time tau since the step
+    started: the horizontal offset of `swing_offset` laid along the kick direction
+    beta = param[DIRECTION] of the foot frame (dx forward, dy to the foot's left)."""
+    along, dz, dknee = swing_offset(xp, kind, param, tau)
+    beta = param[DIRECTION]
+    return along * xp.cos(beta), along * xp.sin(beta), dz, dknee
+
+
 def swing_offset(xp, kind, param, tau):
-    """(dx, dz, dknee) of the kick step's swing foot at time tau since the step started."""
+    """(offset, dz, dknee) of the kick step's swing foot at time tau since the step
+    started: the horizontal offset along the kick direction (the foot's forward axis
+    for a sagittal kick, see kick_offset), the lift and the knee modifier."""
     if xp is np and int(kind) == NONE:  # numpy only: skip the kick maths on ordinary steps
         return 0.0 * tau, 0.0 * tau, 0.0 * tau
     theta, _ = max_impulse_angle(xp, param, tau - param[0])

@@ -13,6 +13,8 @@ DERIVED_KEYS = ("omega_k", "theta_ext", "knee_gain", "alpha_scale")
 PLACEMENT_KINDS = ("fixed", "grid", "random")
 HIP_PITCH_RANGE = (-2.0, 1.0)  # core/robot.py; swing angles must stay inside it
 X_B_GAP = 0.01  # m: x_b is at least the ball radius plus this gap (the ball must not overlap the foot tip)
+AIMS = ("swing", "turn")  # how a kick reaches its target direction: swung towards it, or walk-turn then forward
+TURN_RATE_RANGE = (0.1, 0.8)  # rad/s: the walk-turn's yaw rate (0.8: 0.67 rad per leading step at 2.4 Hz)
 KICK_STEP_HZ_MIN = 0.1  # Hz: the slowest kick step, plan = "robot"'s kick_step_hz range and an explicit plan's t_k
 
 
@@ -35,6 +37,18 @@ class KickApproach:
     peak: float = 0.5
     width: float = 0.3
     lift: float = 0.03
+    # target direction (docs/kicks.md, "Lateral and omnidirectional"): 0 = forward, 90 = sideways
+    # outwards on the kicking leg's side; aim "swing" swings the kick towards it (the maximum-
+    # impulse kick's foot circle, the waveform's offset, turned to it), "turn" walk-turns to
+    # face it at turn_rate and kicks forward
+    direction_deg: float = 0.0
+    aim: str = "swing"
+    turn_rate: float = 0.5
+
+    @property
+    def omni(self) -> bool:
+        """A lateral or omnidirectional case: a target direction, or a walk-turn before the kick."""
+        return self.direction_deg > 0.0 or self.aim == "turn"
 
 
 @dataclass(frozen=True)
@@ -119,8 +133,30 @@ def parse_kicks(root, data, path, robot: str = "adult135", ball_radius: float = 
             kw["lift"] = t.get("lift", float, 0.03, check=in_range(0.0, 0.15), allowed="an extra lift from 0 to 0.15 m")
             if kw["peak"] - 2 * kw["width"] < -0.5:
                 t.fail(f"kick[{i}].width", kw["width"], "a width with peak - 2 width >= -0.5 (the backswing must start in the step)")
+        directions = _range_list(t, "direction_deg", 0.0, 0.0, 90.0,
+                                 "a target direction from 0 (forward) to 90 deg (sideways outwards, on the kicking "
+                                 "leg's side), or a list of them (one case per direction, named NAME@DEG)")
+        if len(set(directions)) != len(directions):
+            t.fail(t._key("direction_deg"), list(directions), "each direction once")
+        kw["aim"] = t.get("aim", str, "swing", check=lambda v: v in AIMS,
+                          allowed=f"one of {list(AIMS)} (swing the kick towards the direction, or walk-turn to face it "
+                                  "and kick forward)")
+        if kw["aim"] == "turn":
+            kw["turn_rate"] = t.get("turn_rate", float, 0.5, check=in_range(*TURN_RATE_RANGE),
+                                    allowed=f"a walk-turn yaw rate from {TURN_RATE_RANGE[0]} to {TURN_RATE_RANGE[1]} rad/s")
+        elif "turn_rate" in k:
+            t.fail(t._key("turn_rate"), k["turn_rate"], "no turn_rate unless aim = 'turn'")
+        if (approach == "max_impulse" and kw["plan"] == "explicit" and kw["aim"] == "swing"
+                and any(d > 0.0 for d in directions)):
+            t.fail(t._key("direction_deg"), k["direction_deg"],
+                   "direction 0 for plan = 'explicit' (its tau_h and I_l are the sagittal swing's); plan = 'robot' "
+                   "derives the kick for any direction from the robot model (core.kick_plan.derive_directional), "
+                   "or aim = 'turn' turns to face the target and kicks forward")
         t.done()
-        kicks.append(KickApproach(**kw))
+        if isinstance(k.get("direction_deg"), list):  # one case per direction
+            kicks += [KickApproach(**dict(kw, name=f"{name}@{d:g}", direction_deg=d)) for d in directions]
+        else:
+            kicks.append(KickApproach(**kw, direction_deg=directions[0]))
 
     placements = None
     if "placement" in data or kicks:
@@ -220,3 +256,29 @@ def _check_swing_within_limits(root, i, k: KickApproach, placements: Placements,
                       f"{t_max:g} s (kick_step_hz >= {KICK_STEP_HZ_MIN:g}, the slowest kick step of plan = 'robot'): with x_b = {x_b} m "
                       f"the kick lasts t_k = {p.t_k:.3g} s and reaches the ball after {p.t_impact:.3g} s "
                       f"(kick[{i}]: {keys}){hint}")
+
+
+def check_backend_kicks(path: str, backends, kicks) -> None:
+    """Refuse a batching backend (MJX) for lateral and omnidirectional kick cases (a target
+    direction or a walk-turn, KickApproach.omni): its batch setup (kickbench.batch_kicks)
+    places the ball and builds the plans of the sagittal kicks only. Imports the backends'
+    modules, not their engines."""
+    from .backends.registry import _load, _targets
+    from .toml_table import ScenarioError
+    omni = [k.name for k in kicks if k.omni]
+    if not omni:
+        return
+    targets = _targets()
+
+    def batched(name):
+        try:
+            return bool(getattr(_load(targets[name][0]), "batched", False))
+        except Exception:  # an unavailable plug-in: refused, with its reason, when a run needs it
+            return False
+    for b in backends:
+        if b in targets and batched(b):
+            shown = ", ".join(omni[:4]) + (f", ... ({len(omni)} cases)" if len(omni) > 4 else "")
+            raise ScenarioError(
+                f"{path}: key 'scenario.backends' = {b!r}: backend {b!r} batches sagittal kicks only and the scenario "
+                f"has lateral / omnidirectional kick cases (direction_deg > 0 or aim = 'turn': {shown}): run those on "
+                f"one of {', '.join(n for n in sorted(targets) if not batched(n))}")

@@ -11,10 +11,11 @@ import numpy as np
 from .core import kick_metrics as km
 from .core import kicks
 from .core.controller import Controller
-from .core.kick_plan import derive_max_impulse
+from .core.kick_plan import derive_directional, derive_max_impulse, inward_room, kick_beta, outward, strike_point
 from .core.gait import LEFT, RIGHT, Plan, plan_steps, smoothstep5
 from .core.kinematics import hip_point, leg_fk, quat_to_mat
-from .core.robot import ANKLE_TO_SOLE, FOOT_HEIGHT, FOOT_LENGTH, FOOT_TIP_X, JOINT_NAMES, LEG_JOINTS
+from .core.robot import (ANKLE_TO_SOLE, FOOT_HEIGHT, FOOT_LENGTH, FOOT_TIP_X, FOOT_WIDTH, FOOT_X_OFFSET, JOINT_NAMES,
+                         LEG_JOINTS)
 from .core.turf import CONTACT_SLACK
 from .core.xputil import clip
 from .kick_scenario import KickApproach, KickGait, Placements
@@ -55,6 +56,16 @@ def plan_kick(sc: Scenario, kick: KickApproach, controller: Controller, x_b: flo
                                   robot=controller.robot)
 
 
+def plan_directional(sc: Scenario, kick: KickApproach, controller: Controller, x_b: float):
+    """The maximum-impulse kick swung towards kick.direction_deg (plan = "robot" only: the
+    parser refuses an explicit plan with a direction), x_b from the foot's strike point:
+    (kick, core.kick_plan.DirectionalDerivation)."""
+    cfg = controller.config
+    return derive_directional(controller.robot, kick.leg, controller.standing_pose(), sc.ball.radius, x_b,
+                              cfg.hip_height, cfg.gait.foot_y, sc.placements.noise, kick.kick_step_hz,
+                              math.radians(kick.direction_deg))
+
+
 @dataclass
 class KickSetup:
     plan: Plan
@@ -70,6 +81,15 @@ class KickSetup:
     lateral: float
     angle: float
     noise: np.ndarray
+    # lateral and omnidirectional kicks (KickApproach.omni; the defaults are the sagittal kick's)
+    omni: bool = False
+    target_direction: float = 0.0  # rad, 0 forward, pi/2 outwards, from the heading before any turn
+    target_yaw: float = 0.0  # the target direction in the world, rad
+    beta: float = 0.0  # the kick's direction in the kicking foot's frame, rad (+ = left)
+    strike: np.ndarray | None = None  # (x, y) of the foot's strike point from the ankle point, foot frame
+    t_command: float = NAN  # when the kick was commanded: the first step that is not walking as before
+    turn_steps: int = 0
+    backswing: float = NAN  # the waveform's backswing after the stance foot's clearance (m)
 
 
 def setup_kick(sc: Scenario, kick: KickApproach, controller: Controller, placement: int, seed: int,
@@ -81,6 +101,8 @@ def setup_kick(sc: Scenario, kick: KickApproach, controller: Controller, placeme
     jitter = float(rng.uniform(0.0, kg.start_jitter_s)) if kg.start_jitter_s > 0 else 0.0
     gait = replace(controller.config.gait, stand_time=controller.config.gait.stand_time + jitter)
     side = RIGHT if kick.leg == "right" else LEFT
+    if kick.omni:
+        return _setup_omni(sc, kick, controller, gait, side, x_b, lateral, angle, noise, pad_to)
     kk = kg.steps_before + 1
     first = side if kk % 2 == 1 else 1 - side
     ds = gait.double_support * gait.step_time
@@ -107,7 +129,85 @@ def setup_kick(sc: Scenario, kick: KickApproach, controller: Controller, placeme
     ball_xy = tip + fwd * x_b * math.cos(angle) + left * (x_b * math.sin(angle) + lateral) + noise
     return KickSetup(plan=plan, kick_step=kk, side=side, ball_pos=np.array([*ball_xy, sc.ball.radius]),
                      heading=yaw, t_kick_start=float(plan.t0[kk] + ds), step_duration=dur, t_k=t_k, mi=mi,
-                     x_b=x_b, lateral=lateral, angle=angle, noise=noise)
+                     x_b=x_b, lateral=lateral, angle=angle, noise=noise, t_command=float(plan.t0[kk]))
+
+
+def turn_plan(direction: float, turn_rate: float, step_time: float, side: str) -> tuple[int, float]:
+    """(leading steps, yaw rate) of a walk-turn by `direction` (rad) towards the kicking leg's
+    side at no more than `turn_rate`: the gait turns only on steps whose swing foot leads
+    (core.gait.plan_steps), 2 turn_rate step_time per leading step, so the turn takes the
+    fewest leading steps that stay within the rate, each turning direction / n."""
+    if direction <= 0.0:
+        return 0, 0.0
+    n = int(math.ceil(direction / (2.0 * turn_rate * step_time) - 1e-9))
+    return n, outward(side) * direction / (n * 2.0 * step_time)
+
+
+def _setup_omni(sc: Scenario, kick: KickApproach, controller: Controller, gait, side: int, x_b: float,
+                lateral: float, angle: float, noise: np.ndarray, pad_to: int | None) -> KickSetup:
+    """A kick towards kick.direction_deg (docs/kicks.md, "Lateral and omnidirectional"):
+    aim "swing" swings it there from the same stance (the maximum-impulse kick planned for
+    the direction, the waveform's offset turned to it with its backswing kept off the stance
+    foot); aim "turn" walk-turns to face the target first (leading steps of the kicking leg,
+    each followed by the other foot) and kicks forward. The ball lies x_b from the foot's
+    strike point along the target direction."""
+    kg: KickGait = sc.kick_gait
+    direction = math.radians(kick.direction_deg)
+    turn = kick.aim == "turn"
+    n_lead, wz = turn_plan(direction, kick.turn_rate, gait.step_time, kick.leg) if turn else (0, 0.0)
+    kick_dir = 0.0 if turn else direction  # the kick's own direction, from the heading it kicks with
+    beta = kick_beta(kick.leg, kick_dir)
+    kk = kg.steps_before + 2 * n_lead + 1
+    first = side if kk % 2 == 1 else 1 - side
+    ds = gait.double_support * gait.step_time
+    mi = None
+    back = NAN
+    if kick.approach == "max_impulse":
+        if kick_dir > 0.0:
+            mi = plan_directional(sc, kick, controller, x_b)[0]
+        else:
+            mi = plan_kick(sc, kick, controller, x_b)
+        dur = ds + mi.t_k
+        kind, param = kicks.MAX_IMPULSE, mi.param(ds)
+        t_k = mi.t_k
+    else:
+        dur = gait.step_time
+        # the backswing moves the foot back along the kick line, towards the stance foot by
+        # backswing sin(direction): no further than the clearance allows (core.kick_plan.inward_room)
+        towards = math.sin(kick_dir)
+        back = kick.backswing if towards < 1e-9 else min(kick.backswing, inward_room(gait.foot_y) / towards)
+        wf = kicks.WaveformKick(kick.forward, back, kick.peak, kick.width, kick.lift)
+        kind, param = kicks.WAVEFORM, kicks.with_direction(wf.param(ds, dur - ds), beta)
+        t_k = dur - ds
+    n_after = int(math.ceil(kg.walk_after_s * gait.step_hz))
+    velocities = {kg.steps_before + i: (kg.velocity[0], 0.0, wz) for i in range(1, 2 * n_lead + 1)}
+    plan = plan_steps(kk + n_after, kg.velocity, gait, first_swing=first, durations={kk: dur},
+                      kicks={kk: (kind, param)}, hold=(kk,), lifts={kk: kg.kick_lift}, pad_to=pad_to,
+                      velocities=velocities)
+    foot = plan.foot_to[kk, side]
+    yaw = float(foot[2])
+    start_yaw = float(plan.foot_to[0, side, 2])
+    target_yaw = start_yaw + outward(kick.leg) * direction
+    strike = strike_point(kick.leg, kick_dir)
+    c, s_ = math.cos(yaw), math.sin(yaw)
+    ankle = foot[:2] - np.array([c, s_]) * FOOT_X_OFFSET
+    strike_w = ankle + np.array([c * strike[0] - s_ * strike[1], s_ * strike[0] + c * strike[1]])
+    su = KickSetup(plan=plan, kick_step=kk, side=side, ball_pos=np.zeros(3), heading=yaw,
+                   t_kick_start=float(plan.t0[kk] + ds), step_duration=dur, t_k=t_k, mi=mi, x_b=x_b, lateral=lateral,
+                   angle=angle, noise=noise, omni=True, target_direction=direction, target_yaw=target_yaw, beta=beta,
+                   strike=strike, t_command=float(plan.t0[kg.steps_before + 1]), turn_steps=2 * n_lead, backswing=back)
+    su.ball_pos = ball_towards_target(strike_w, su, sc.ball.radius)
+    return su
+
+
+def ball_towards_target(strike_w: np.ndarray, su: KickSetup, radius: float) -> np.ndarray:
+    """Ball centre x_b from the foot's strike point along the target direction (turned by
+    the approach angle), `lateral` beside that line, plus the trial's placement noise: the
+    omnidirectional kicks' ball_in_front."""
+    fwd = np.array([math.cos(su.target_yaw), math.sin(su.target_yaw)])
+    left = np.array([-fwd[1], fwd[0]])
+    xy = strike_w[:2] + fwd * su.x_b * math.cos(su.angle) + left * (su.x_b * math.sin(su.angle) + su.lateral) + su.noise
+    return np.array([xy[0], xy[1], radius])
 
 
 PARKED_BALL = (30.0, 30.0, 0.11)  # where the ball waits until the kick step begins
@@ -140,6 +240,43 @@ def measured_foot(obs, side: int):
     return ankle_w, tip_w
 
 
+def measured_strike(obs, side: int, strike: np.ndarray) -> np.ndarray:
+    """World position of the kicking foot's strike point (foot frame (x, y) from the ankle,
+    at the foot box's mid-height), from the measured base pose and joints: measured_foot's
+    tip for the sagittal strike point."""
+    r_base = quat_to_mat(np, obs.base_quat)
+    ankle, r_foot = leg_fk(np, obs.joint_q[_leg(side)])
+    ankle_w = obs.base_pos + r_base @ (hip_point("left" if side == LEFT else "right") + ankle)
+    return ankle_w + r_base @ r_foot @ np.array([strike[0], strike[1], -ANKLE_TO_SOLE + FOOT_HEIGHT / 2])
+
+
+_BOX = np.array([[x, y, z] for x in (-0.5, 0.5) for y in (-0.5, 0.5) for z in (-0.5, 0.5)]) * \
+    np.array([FOOT_LENGTH, FOOT_WIDTH, FOOT_HEIGHT])
+_FOOT_CENTRE = np.array([FOOT_X_OFFSET, 0.0, -ANKLE_TO_SOLE + FOOT_HEIGHT / 2])
+
+
+def feet_gap(obs) -> float:
+    """Separation of the two foot boxes (m; negative: they overlap by that much), from the
+    measured base pose and joints: the largest gap between their projections over the 15
+    separating axes of two boxes (each box's 3 axes and their cross products), which is
+    the boxes' distance where they face each other and a lower bound of it elsewhere. The
+    engines do not collide the robot with itself, so this is how a kick that swings one
+    foot through the other would be seen."""
+    r_base = quat_to_mat(np, obs.base_quat)
+    boxes, rots = [], []
+    for side in (LEFT, RIGHT):
+        ankle, r_foot = leg_fk(np, obs.joint_q[_leg(side)])
+        rot = r_base @ r_foot
+        centre = obs.base_pos + r_base @ (hip_point("left" if side == LEFT else "right") + ankle) + rot @ _FOOT_CENTRE
+        boxes.append(centre + _BOX @ rot.T)
+        rots.append(rot)
+    axes = [*rots[0].T, *rots[1].T] + [np.cross(a, b) for a in rots[0].T for b in rots[1].T]
+    axes = np.array([a / np.linalg.norm(a) for a in axes if np.linalg.norm(a) > 1e-6])
+    pa, pb = boxes[0] @ axes.T, boxes[1] @ axes.T
+    gaps = np.maximum(pb.min(axis=0) - pa.max(axis=0), pa.min(axis=0) - pb.max(axis=0))
+    return float(gaps.max())
+
+
 def planned_foot_path(su: KickSetup, ts: np.ndarray) -> np.ndarray:
     """Planned centre (T, 3) of the kicking foot at times `ts` inside the kick step:
     core.gait.foot_poses' swing plus the kick offset along the foot's heading, as
@@ -150,9 +287,10 @@ def planned_foot_path(su: KickSetup, ts: np.ndarray) -> np.ndarray:
     f0, f1 = p.foot_from[k, su.side], p.foot_to[k, su.side]
     xy_yaw = f0 + (f1 - f0) * smoothstep5(s)[:, None]
     z = p.lift[k] * 0.5 * (1.0 - np.cos(2.0 * np.pi * s))
-    dx, dz, _ = kicks.swing_offset(np, p.kick_kind[k], p.kick_param[k], tau)
+    dx, dy, dz, _ = kicks.kick_offset(np, p.kick_kind[k], p.kick_param[k], tau)
     yaw = xy_yaw[:, 2]
-    return np.stack([xy_yaw[:, 0] + np.cos(yaw) * dx, xy_yaw[:, 1] + np.sin(yaw) * dx, z + dz], axis=1)
+    return np.stack([xy_yaw[:, 0] + np.cos(yaw) * dx - np.sin(yaw) * dy, xy_yaw[:, 1] + np.sin(yaw) * dx + np.cos(yaw) * dy,
+                     z + dz], axis=1)
 
 
 def planned_foot_speed(su: KickSetup) -> float:
@@ -163,7 +301,7 @@ def planned_foot_speed(su: KickSetup) -> float:
         return su.mi.omega_k * su.mi.radius
     t0 = float(su.plan.t0[su.kick_step])
     v = np.diff(planned_foot_path(su, np.arange(t0, t0 + su.step_duration, 1e-3)), axis=0) / 1e-3
-    forward = v[:, :2] @ np.array([math.cos(su.heading), math.sin(su.heading)]) > 0.0
+    forward = v[:, :2] @ np.array([math.cos(su.heading + su.beta), math.sin(su.heading + su.beta)]) > 0.0
     return float(np.linalg.norm(v[forward], axis=1).max()) if forward.any() else NAN
 
 
@@ -196,7 +334,8 @@ def run_kick(backend, sc: Scenario, kick: KickApproach, placement: int, trial: i
     tr = KickTrace([], [], [], [], [], [])
     lever = controller.config.hip_height - sc.ball.radius
     fwd = np.array([math.cos(su.heading), math.sin(su.heading), 0.0])
-    state = {"rest_since": None, "touched": False, "placed": False, "metrics": None}
+    state = {"rest_since": None, "touched": False, "placed": False, "metrics": None, "feet_gap": math.inf,
+             "yaw_at_kick": NAN}
     t_place = float(su.plan.t0[su.kick_step])
     legs = _leg(su.side)
 
@@ -214,12 +353,20 @@ def run_kick(backend, sc: Scenario, kick: KickApproach, placement: int, trial: i
         ankle_w, tip_w = measured_foot(obs, su.side)
         if not state["placed"] and t >= t_place:
             # The ball is put x_b ahead of the kicking foot's measured tip when the
-            # kick step begins (gait drift would otherwise change x_b trial to trial).
-            su.ball_pos = ball_in_front(tip_w, su, sc.ball.radius)
+            # kick step begins (gait drift would otherwise change x_b trial to trial);
+            # a lateral or omnidirectional kick's x_b from its strike point along the target.
+            if su.omni:
+                su.ball_pos = ball_towards_target(measured_strike(obs, su.side, su.strike), su, sc.ball.radius)
+                qb = obs.base_quat
+                state["yaw_at_kick"] = math.atan2(2 * (qb[0] * qb[3] + qb[1] * qb[2]), 1 - 2 * (qb[2] ** 2 + qb[3] ** 2))
+            else:
+                su.ball_pos = ball_in_front(tip_w, su, sc.ball.radius)
             backend.place_ball(su.ball_pos)
             state["placed"] = True
             state["metrics"] = km.init(np, su.side, sc.ball.radius, kick_window_end(su), su.ball_pos)
             return False
+        if state["placed"] and t <= kick_end:
+            state["feet_gap"] = min(state["feet_gap"], feet_gap(obs))
         tr.t.append(t)
         tr.ball.append(obs.ball_pos.copy())
         tr.ball_vel.append(obs.ball_vel.copy())
@@ -239,6 +386,9 @@ def run_kick(backend, sc: Scenario, kick: KickApproach, placement: int, trial: i
             a_ref, _ = leg_fk(np, np.asarray(info["q_ref"])[legs])
             dx, dz = (float(v) for v in info["kick_offset"])
             err = a_meas - a_ref
+            if su.beta != 0.0:  # the offset and the error along the kick's direction
+                dx = float(kicks.swing_offset(np, su.plan.kick_kind[su.kick_step], p, tau)[0])
+                err = np.array([err[0] * math.cos(su.beta) + err[1] * math.sin(su.beta), 0.0, err[2]])
             th_meas = math.atan2(dx + err[0], lever - (dz + err[2]))
         tr.theta_plan.append(th_plan)
         tr.theta_meas.append(th_meas)
@@ -267,6 +417,8 @@ def _row(sc, backend_name, kick, placement, trial, seed, su: KickSetup, res, tr:
     # ball moved; ball speed alone also counts the ball settling where it was placed
     summary = km.summary(np, state["metrics"]) if state["metrics"] is not None else None
     touched = bool(state["touched"]) and summary is not None and int(summary["ball_contacts"]) > 0
+    if su.omni:  # from the target direction (the heading for a sagittal kick)
+        fwd = np.array([math.cos(su.target_yaw), math.sin(su.target_yaw), 0.0])
     direction_err = math.degrees(math.atan2(fwd[0] * disp[1] - fwd[1] * disp[0], fwd[:2] @ disp)) if dist > 0.05 else NAN
     at_rest = res.sim_time >= walk_end and state["rest_since"] is not None
     start_base = res.start.base_pos if res.start is not None else np.zeros(3)
@@ -284,7 +436,22 @@ def _row(sc, backend_name, kick, placement, trial, seed, su: KickSetup, res, tr:
         omega_k=mi.omega_k if mi else NAN, alpha_k=mi.alpha_k if mi else NAN, theta_k=mi.theta_k if mi else NAN,
         theta_ext=mi.theta_ext if mi else NAN, knee_gain=mi.knee_gain if mi else NAN,
         **metric_columns(summary,
-                         planned_foot_speed(su)))
+                         planned_foot_speed(su)),
+        **omni_columns(su, summary, state))
+
+
+def omni_columns(su: KickSetup, summary: dict | None, state: dict) -> dict:
+    """The lateral and omnidirectional kicks' columns (filled for every kick): the target
+    direction, the time from the kick command to the first foot-ball contact, the feet's
+    smallest separation in the kick step, the measured heading's error at the kick step
+    and the walk-turn's steps."""
+    first = float(summary["first_contact_time"]) if summary is not None else NAN
+    out = dict(target_direction_deg=math.degrees(su.target_direction), time_to_contact_s=first - su.t_command,
+               min_feet_gap_m=state["feet_gap"] if math.isfinite(state["feet_gap"]) else NAN, turn_steps=su.turn_steps)
+    if su.omni and math.isfinite(state["yaw_at_kick"]):
+        err = state["yaw_at_kick"] - su.heading
+        out["heading_error_deg"] = math.degrees(math.atan2(math.sin(err), math.cos(err)))
+    return out
 
 
 def metric_columns(m: dict | None, planned: float) -> dict:

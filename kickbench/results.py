@@ -67,6 +67,13 @@ class TrialRow:
     theta_k: float = NAN
     theta_ext: float = NAN
     knee_gain: float = NAN
+    # lateral and omnidirectional kicks (docs/kicks.md, "Lateral and omnidirectional"); rows
+    # written before these columns read as nan / 0
+    target_direction_deg: float = NAN  # target direction from the heading before any turn: 0 forward, 90 outwards
+    time_to_contact_s: float = NAN  # kick command (the first step not walking as before) to the first foot-ball contact
+    min_feet_gap_m: float = NAN  # smallest separation of the two foot boxes in the kick step (< 0: they overlap)
+    heading_error_deg: float = NAN  # measured trunk yaw minus the planned heading when the kick step begins
+    turn_steps: int = 0  # walk-turn steps before the kick ("turn then kick forward")
     engine_version: str = ""
     commit: str = ""
     scenario_hash: str = ""  # content_hash of the scenario the row ran (run.json's content_hash)

@@ -132,7 +132,9 @@ def check_backend_cases(path: str, backends, walks, kicks) -> None:
     """Refuse a backend that cannot run a kind of case the scenario has (its `cases`:
     MJX runs [[kick]] cases only)."""
     from .backends.registry import backend_cases
+    from .kick_scenario import check_backend_kicks
 
+    check_backend_kicks(path, backends, kicks)  # lateral / omnidirectional kicks: CPU backends only
     for kind, cases in (("walk", walks), ("kick", kicks)):
         if not cases:
             continue
