@@ -370,11 +370,11 @@ def derive_directional(robot, side: str, q_pose: np.ndarray, r_b: float, x_b: fl
         return ""
 
     grid = np.linspace(0.02, 1.0, 500) * ceiling
-    ok = [w for w in grid if not failure(w)]
-    if not ok:
+    ok = next((w for w in grid[::-1] if not failure(w)), None)  # the fastest fitting swing on the grid
+    if ok is None:
         raise ValueError(f"robot {robot.name!r}: no maximum-impulse kick towards {math.degrees(direction):.1f} deg "
                          f"fits a {f_g} Hz kick step ({failure(grid[0])} at the slowest swing)")
-    lo = float(max(ok))
+    lo = float(ok)
     hi = min(lo + float(grid[1] - grid[0]), ceiling)
     limited = failure(hi) or "ceiling"
     for _ in range(60):

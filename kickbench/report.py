@@ -151,6 +151,114 @@ def walk_table(df) -> list[str]:
     return lines
 
 
+# --- lateral and omnidirectional kicks ----------------------------------------------
+def _omni_rows(df):
+    """The kick rows of a scenario with target directions (docs/kicks.md, "Lateral and
+    omnidirectional"), with `base` (the case name before '@DEG') and `direction` columns;
+    None when no row has a direction other than forward or a walk-turn."""
+    if "target_direction_deg" not in df or not df.target_direction_deg.notna().any():
+        return None
+    g = df[df.target_direction_deg.notna()]
+    if not ((g.target_direction_deg > 0).any() or (g.turn_steps > 0).any()):
+        return None
+    return g.assign(base=g.case.str.split("@").str[0], direction=g.target_direction_deg.round(6))
+
+
+def omni_table(df) -> list[str]:
+    """Per backend, target direction and case (the case name before '@DEG'): distance, its
+    share of the same case's forward (0 deg) mean, direction error (mean |error| and signed
+    mean, from the target), falls, misses, time from the kick command to the ball contact,
+    the foot's speed at contact, the feet's smallest separation and the heading error."""
+    g = _omni_rows(df)
+    if g is None:
+        return []
+    lines = ["| backend | direction (deg) | case | N | distance mean / SD (m) | of 0 deg | direction error mean abs / "
+             "signed (deg) | falls | missed | errors | time to contact (s) | foot at contact (m/s) | feet gap min (cm) | "
+             "heading error (deg) |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for (backend, direction, base), c in g.groupby(["backend", "direction", "base"], sort=True):
+        ok = c[c.ok]
+        d = ok.ball_distance_m.to_numpy(float)
+        fwd = g[(g.backend == backend) & (g.base == base) & (g.direction == 0) & g.ok].ball_distance_m.to_numpy(float)
+        err = ok.direction_error_deg.to_numpy(float)
+        err = err[np.isfinite(err)]
+        ttc = ok.time_to_contact_s.to_numpy(float)
+        share = d.mean() / fwd.mean() if len(d) and len(fwd) and fwd.mean() > 0 else math.nan
+        lines.append(
+            f"| {backend} | {direction:g} | {base} | {len(c)} | {_f(d.mean() if len(d) else math.nan)} / "
+            f"{_f(d.std(ddof=1) if len(d) > 1 else math.nan)} | {_f(share)} | "
+            f"{_f(np.abs(err).mean() if len(err) else math.nan, '.1f')} / {_f(err.mean() if len(err) else math.nan, '+.1f')} | "
+            f"{int(c.fell.sum())} | {int((~c.contact).sum())} | {int((~c.ok).sum())} | "
+            f"{_f(float(np.nanmean(ttc)) if np.isfinite(ttc).any() else math.nan)} | "
+            f"{_f(float(np.nanmean(ok.foot_speed_at_contact_mps.astype(float))) if ok.foot_speed_at_contact_mps.notna().any() else math.nan)} | "
+            f"{_f(100 * float(np.nanmin(ok.min_feet_gap_m.astype(float))) if ok.min_feet_gap_m.notna().any() else math.nan, '.1f')} | "
+            f"{_f(float(np.nanmean(ok.heading_error_deg.astype(float))) if ok.heading_error_deg.notna().any() else math.nan, '+.1f')} |")
+    return lines
+
+
+def omni_summary(df) -> list[str]:
+    """Per backend and case: the worst direction's mean |direction error|, the falls over
+    every direction, and the largest direction's mean distance over the forward one's."""
+    g = _omni_rows(df)
+    if g is None:
+        return []
+    lines = ["| backend | case | directions | trials | worst mean abs direction error (deg, at) | falls | missed | "
+             "distance at the largest direction / at 0 deg |", "|---|---|---|---|---|---|---|---|"]
+    for (backend, base), c in g.groupby(["backend", "base"], sort=True):
+        worst, at = -math.inf, math.nan
+        for direction, e in c[c.ok].groupby("direction"):
+            v = e.direction_error_deg.to_numpy(float)
+            v = np.abs(v[np.isfinite(v)])
+            m = v.mean() if len(v) else math.inf  # no ball moved: no direction reached
+            if m > worst:
+                worst, at = m, direction
+        dirs = sorted(c.direction.unique())
+        top = c[(c.direction == dirs[-1]) & c.ok].ball_distance_m.mean()
+        zero = c[(c.direction == 0) & c.ok].ball_distance_m.mean()
+        lines.append(f"| {backend} | {base} | {', '.join(f'{x:g}' for x in dirs)} | {len(c)} | "
+                     f"{_f(worst, '.1f')} ({at:g}) | {int(c.fell.sum())} | {int((~c.contact).sum())} | "
+                     f"{_f(top / zero if zero and zero > 0 else math.nan)} ({dirs[-1]:g} deg) |")
+    return lines
+
+
+OMNI_NOTE = (
+    "Direction: the target from the robot's heading before any turn, 0 forward, 90 sideways outwards on the kicking "
+    "leg's side. Cases: the name before '@DEG' (docs/kicks.md, \"Lateral and omnidirectional\"). Direction error: the "
+    "ball's travel (start to rest) from the target, over trials that moved the ball; mean abs is the mean of its "
+    "magnitude, signed the mean with sign (+: towards the robot's left). Time to contact: from the kick command (the "
+    "first step that is not walking in place as before: the kick step, or the first walk-turn step) to the first "
+    "foot-ball contact. Feet gap min: the two foot boxes' smallest separation in the kick step over the trials "
+    "(negative: they overlap; no engine collides the robot with itself). Heading error: the measured trunk yaw "
+    "minus the planned heading when the kick step begins (the walk-turn's error for a turned kick).")
+
+
+def plot_omni(df, out: Path) -> Path | None:
+    """Distance and mean |direction error| against the target direction, per backend and case."""
+    g = _omni_rows(df)
+    if g is None:
+        return None
+    plt = _plt()
+    backends = sorted(g.backend.unique())
+    fig, axes = plt.subplots(2, len(backends), figsize=(4.2 * len(backends), 5.6), dpi=120, squeeze=False)
+    for col, b in enumerate(backends):
+        for i, (base, c) in enumerate(g[(g.backend == b) & g.ok].groupby("base", sort=True)):
+            m = c.groupby("direction").agg(dist=("ball_distance_m", "mean"), sd=("ball_distance_m", "std"),
+                                           err=("direction_error_deg", lambda v: float(np.nanmean(np.abs(v)))))
+            axes[0, col].errorbar(m.index, m.dist, yerr=m.sd.fillna(0.0), marker="o", ms=3, capsize=2, label=base,
+                                  color=f"C{i}")
+            axes[1, col].plot(m.index, m.err, marker="o", ms=3, label=base, color=f"C{i}")
+        axes[0, col].set_title(b, fontsize=9)
+        axes[0, col].set_ylabel("ball distance (m)")
+        axes[1, col].set_ylabel("mean |direction error| (deg)")
+        axes[1, col].set_xlabel("target direction (deg, 90 = sideways outwards)")
+        axes[1, col].axhline(10.0, color="0.6", lw=0.8, ls="--")
+        axes[0, col].legend(fontsize=7)
+    fig.suptitle("Kicks towards a target direction", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(out)
+    plt.close(fig)
+    return out
+
+
 # --- plots --------------------------------------------------------------------------
 def _plt():
     import matplotlib
@@ -396,6 +504,11 @@ def write_report(directory: Path, title: str | None = None, require_run_json: bo
             lines += ["## Kick plans", "", *plans, "",
                       "Per case, means over trials (a plan depends on the trial's x_b only through theta_k). "
                       "`plan = \"robot\"` cases are derived from the robot model (docs/kicks.md).", ""]
+        omni = omni_table(kicks)
+        if omni:
+            lines += ["## Lateral and omnidirectional kicks", "", *omni_summary(kicks), "", *omni, "", OMNI_NOTE, "",
+                      "![omni_directions](omni_directions.png)", ""]
+            plot_omni(kicks, directory / "omni_directions.png")
         plots = [plot_distances(kicks, directory / "distances.png"), plot_ball_paths(kicks, directory / "ball_paths.png")]
         heat = plot_placement_heatmaps(kicks, directory / "placement_distance.png")
         heat_fall = plot_placement_heatmaps(kicks.assign(fell=kicks.fell.astype(float)), directory / "placement_falls.png",
