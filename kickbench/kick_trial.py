@@ -167,8 +167,9 @@ def _setup_omni(sc: Scenario, kick: KickApproach, controller: Controller, gait, 
             mi = plan_directional(sc, kick, controller, x_b)[0]
         else:
             mi = plan_kick(sc, kick, controller, x_b)
-        dur = ds + mi.t_k
-        kind, param = kicks.MAX_IMPULSE, mi.param(ds)
+        wait = impact_centring_wait(mi, kick.kick_step_hz) if kick.plan == "robot" else 0.0
+        dur = ds + wait + mi.t_k
+        kind, param = kicks.MAX_IMPULSE, mi.param(ds + wait)
         t_k = mi.t_k
     else:
         dur = gait.step_time
@@ -198,6 +199,19 @@ def _setup_omni(sc: Scenario, kick: KickApproach, controller: Controller, gait, 
                    strike=strike, t_command=float(plan.t0[kg.steps_before + 1]), turn_steps=2 * n_lead, backswing=back)
     su.ball_pos = ball_towards_target(strike_w, su, sc.ball.radius)
     return su
+
+
+def impact_centring_wait(mi: kicks.MaxImpulseKick, kick_step_hz: float) -> float:
+    """How long the kick waits in the single support before its Prepare so that the planned
+    impact falls in the middle of the single support, within the kick step's budget
+    1 / kick_step_hz (the paper: the support lasts at least t_k). Mid single support the
+    gait's lateral shift onto the stance foot has come to rest (early in it the trunk still
+    carries the swing foot towards the stance side at up to 0.3 m/s, which turns a diagonal
+    kick's path by 10-18 deg) and the step's raised-cosine lift is at its height, so the foot
+    box spans the ball's centre. A kick that fills its budget (the sagittal plan at 0.7 Hz)
+    does not wait."""
+    wait = min(mi.t_k - 2.0 * mi.t_impact, 1.0 / kick_step_hz - mi.t_k)
+    return wait if wait > 1e-9 else 0.0  # a budget filled to rounding (t_k = 1 / f_g by bisection) waits not at all
 
 
 def ball_towards_target(strike_w: np.ndarray, su: KickSetup, radius: float) -> np.ndarray:

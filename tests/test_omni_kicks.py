@@ -122,6 +122,13 @@ def test_the_ball_lies_x_b_from_the_strike_point_along_the_target(deg):
     dx, dy, _, _ = kicks.kick_offset(np, kicks.MAX_IMPULSE, p, p[0] + su.mi.t_impact)
     assert np.array([dx, dy]) @ target == pytest.approx(0.09, abs=0.002)
     assert su.t_command == su.plan.t0[su.kick_step] and su.turn_steps == 0
+    # the impact is centred in the kick step's single support (within the 0.7 Hz budget)
+    ss = su.step_duration - su.plan.ds[su.kick_step]
+    impact = p[0] + su.mi.t_impact - su.plan.ds[su.kick_step]
+    if deg > 0.0:
+        assert impact / ss == pytest.approx(0.5) and ss <= 1 / 0.7 + 1e-9
+    else:
+        assert p[0] == su.plan.ds[su.kick_step] and ss == pytest.approx(1 / 0.7)  # the paper's kick, unchanged
 
 
 def test_the_waveform_turns_and_its_backswing_keeps_clear_of_the_stance_foot():

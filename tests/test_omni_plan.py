@@ -61,6 +61,8 @@ def test_direction_zero_is_the_sagittal_plan():
         assert a == pytest.approx(b, rel=1e-3)
     assert k.knee_gain == pytest.approx(k0.knee_gain, rel=1e-6) and k.theta_k == k0.theta_k
     assert min(d.joint_alpha, key=d.joint_alpha.get) == "r_hip_pitch"
+    from kickbench.kick_trial import impact_centring_wait
+    assert impact_centring_wait(k0, 0.7) == 0.0  # the sagittal plan fills its kick step: no wait, the paper's timing
 
 
 def test_lateral_eq4_is_the_hip_roll_servos_over_the_leg_inertia_about_the_roll_axis():
@@ -131,17 +133,23 @@ def test_planned_foot_meets_the_ball_at_theta_k(deg):
     side) has moved R sin theta_k along the direction, the gap to the ball within 2 mm at
     the scenario's 9 cm, before theta_ret; and the foot box spans the ball's centre height
     there, with the kick step's own lift (raised cosine over the single support) at the
-    planned impact, to within 2 mm (a contact normal within 1 deg of horizontal): sideways
-    the swing meets the ball at 34 % of the kick step, where the lift is still rising, and
-    the box's top edge is 0.5 mm below the ball's centre."""
+    planned impact. Without the wait that centres the impact in the single support
+    (kick_trial.impact_centring_wait) the sideways swing would meet the ball at 34 % of it,
+    the lift still rising, the box's top edge 0.5 mm below the ball's centre."""
     from kickbench.kick_scenario import KickGait
+    from kickbench.kick_trial import impact_centring_wait
     k, d = derive(deg=deg)
     gap = X_B - R_B
     assert k.radius * math.sin(k.theta_k) == pytest.approx(gap, abs=0.002)
     assert k.theta_k <= math.asin(gap / k.radius) <= k.theta_ret
-    s = k.t_impact / k.t_k
+    wait = impact_centring_wait(k, 0.7)
+    assert wait > 0 and wait + k.t_k <= 1 / 0.7 + 1e-9
+    s = (wait + k.t_impact) / (wait + k.t_k)
+    assert s == pytest.approx(0.5)
     lift = KickGait().kick_lift * 0.5 * (1 - math.cos(2 * math.pi * s)) + k.radius * (1 - math.cos(k.theta_k))
-    assert lift < R_B < lift + FOOT_HEIGHT + 0.002
+    assert lift < R_B < lift + FOOT_HEIGHT
+    early = k.t_impact / k.t_k
+    assert KickGait().kick_lift * 0.5 * (1 - math.cos(2 * math.pi * early)) < lift
     # the strike point, and the direction of the offset in the foot frame
     sp = kick_plan.strike_point("right", math.radians(deg))
     assert sp[1] == pytest.approx(-FOOT_WIDTH / 2) and d.beta == pytest.approx(-math.radians(deg))
