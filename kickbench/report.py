@@ -214,8 +214,9 @@ def omni_summary(df) -> list[str]:
         dirs = sorted(c.direction.unique())
         top = c[(c.direction == dirs[-1]) & c.ok].ball_distance_m.mean()
         zero = c[(c.direction == 0) & c.ok].ball_distance_m.mean()
+        worst_txt = f"no ball moved at {at:g}" if worst == math.inf else f"{_f(worst, '.1f')} ({at:g})"
         lines.append(f"| {backend} | {base} | {', '.join(f'{x:g}' for x in dirs)} | {len(c)} | "
-                     f"{_f(worst, '.1f')} ({at:g}) | {int(c.fell.sum())} | {int((~c.contact).sum())} | "
+                     f"{worst_txt} | {int(c.fell.sum())} | {int((~c.contact).sum())} | "
                      f"{_f(top / zero if zero and zero > 0 else math.nan)} ({dirs[-1]:g} deg) |")
     return lines
 
@@ -228,7 +229,9 @@ OMNI_NOTE = (
     "first step that is not walking in place as before: the kick step, or the first walk-turn step) to the first "
     "foot-ball contact. Feet gap min: the two foot boxes' smallest separation in the kick step over the trials "
     "(negative: they overlap; no engine collides the robot with itself). Heading error: the measured trunk yaw "
-    "minus the planned heading when the kick step begins (the walk-turn's error for a turned kick).")
+    "minus the planned heading when the kick step begins (the walk-turn's error for a turned kick). The sections "
+    "above compare each maximum-impulse case with the waveform rows pooled over every direction and with the "
+    "paper's forward kicks: read the directions here.")
 
 
 def plot_omni(df, out: Path) -> Path | None:
@@ -242,7 +245,8 @@ def plot_omni(df, out: Path) -> Path | None:
     for col, b in enumerate(backends):
         for i, (base, c) in enumerate(g[(g.backend == b) & g.ok].groupby("base", sort=True)):
             m = c.groupby("direction").agg(dist=("ball_distance_m", "mean"), sd=("ball_distance_m", "std"),
-                                           err=("direction_error_deg", lambda v: float(np.nanmean(np.abs(v)))))
+                                           err=("direction_error_deg",
+                                                lambda v: float(np.abs(v[v.notna()]).mean()) if v.notna().any() else math.nan))
             axes[0, col].errorbar(m.index, m.dist, yerr=m.sd.fillna(0.0), marker="o", ms=3, capsize=2, label=base,
                                   color=f"C{i}")
             axes[1, col].plot(m.index, m.err, marker="o", ms=3, label=base, color=f"C{i}")
