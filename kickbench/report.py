@@ -231,7 +231,8 @@ OMNI_NOTE = (
     "(negative: they overlap; no engine collides the robot with itself). Heading error: the measured trunk yaw "
     "minus the planned heading when the kick step begins (the walk-turn's error for a turned kick). The sections "
     "above compare each maximum-impulse case with the waveform rows pooled over every direction and with the "
-    "paper's forward kicks: read the directions here.")
+    "paper's forward kicks, and ball_paths.png draws each ball from the heading by its direction error, which "
+    "for these rows is measured from the target: read the directions here.")
 
 
 def plot_omni(df, out: Path) -> Path | None:

@@ -227,7 +227,7 @@ def _bad(d, what):
 @pytest.mark.parametrize("what, needle", [
     ("binary", "binary data (a NUL byte at offset 8)"), ("not utf-8", "not UTF-8"),
     ("torn header", "only a torn header line"), ("torn last line", "line 3 is torn"),
-    ("foreign header", "not a kickbench trials.csv"), ("glued line", "line 3 has 87 fields, the header 44"),
+    ("foreign header", "not a kickbench trials.csv"), ("glued line", f"line 3 has {2 * len(TrialRow.columns()) - 1} fields, the header {len(TrialRow.columns())}"),
     ("garbled value", "line 2 does not parse"), ("empty csv", "empty (no header, no rows)"),
     ("header only", "a header and no rows"), ("csv is a directory", "is a directory"),
     ("corrupt run.json", "not readable JSON"), ("run.json a list", "a JSON list"), ("run.json binary", "not UTF-8"),
