@@ -3,12 +3,19 @@
 Split by concern:
 - backends/mjx_model.py: the speed settings (`MjxOptions`), the model surgery they
   imply, the device model and its indices (`MjxModel`);
-- backends/mjx_loop.py: the closed loop, one pure jitted function per (batch size,
-  horizon, plan size) shape over a typed carry (`Carry`, `Outcome`), with the
-  physical sanity checks of core.sanity;
+- backends/mjx_loop.py: the closed loop, one pure jitted program per (batch size,
+  horizon, plan size, devices) shape over a typed carry (`Carry`, `Outcome`), with
+  the physical sanity checks of core.sanity and the rest rule of core.kick_metrics,
+  the batch sharded over the devices, stopping when every trial is done;
 - this module: the Backend interface (`MjxBackend`), the batch entry
-  (`simulate_batch`, compiled once per `CompileKey`) and its arrays in and out
+  (`simulate_batch`, compiled once per `CompileKey`, and through jax's persistent
+  compilation cache, `enable_compile_cache`) and its arrays in and out
   (`BallPlacement`, `BatchResult`).
+
+Devices: the batch is sharded over `KICKBENCH_MJX_DEVICES` of jax's devices (default
+all; `MjxBackend(devices=N)`), padded to a multiple of their count; one compiled
+program (jax.shard_map over a one-axis Mesh) runs every device's slice, and a trial's
+result does not depend on the device count (tests/test_mjx_shard.py).
 
 `MjxOptions.settings()` / `MjxBackend.settings()` give the dict a report prints.
 MJX runs in float32 unless ``jax_enable_x64`` is set.
@@ -40,13 +47,12 @@ from ..core.gait import Plan
 from ..core.kinematics import quat_to_mat
 from ..core.mjcf import BALL_CONTACT_GEOMS
 from ..core.robot import JOINT_NAMES, Robot, Scene
-from ..core.sanity import DIVERGED_SPEED, FALL_HEIGHT, FALL_TILT  # noqa: F401  (re-exported)
+from ..core.sanity import FALL_HEIGHT, FALL_TILT  # noqa: F401  (re-exported)
 from ..core.servo import ServoParams, servo_params
 from .base import Backend, Observation, ResetState
-from .mjx_loop import (Placement, body_velocities, initial_qpos_qvel, make_batch_fn, physics_step_fn,
+from .mjx_loop import (AXIS, Placement, body_velocities, initial_qpos_qvel, make_batch_fn, physics_step_fn,
                        placement_spec, plan_spec, plan_to_device_dtype)
-from .mjx_model import (FAST, REFERENCE_LIKE, ROBOT_FLOOR_GEOMS_ALL, ROBOT_FLOOR_GEOMS_FEET,  # noqa: F401
-                        MjxModel, MjxOptions, build_model)
+from .mjx_model import MjxModel, MjxOptions, build_model
 
 FIDELITY: dict[str, str] = {
     "armature": "as MuJoCo: child-link inertia about the joint axis (core.mjcf.compile_scene)",
@@ -68,8 +74,8 @@ FIDELITY: dict[str, str] = {
 class BatchResult:
     """Per-trial outcomes (numpy, leading dim = trials). Positions are world frame.
 
-    Frozen at the fall / divergence tick: trunk_final, trunk_quat_final, ball_final,
-    ball_max_speed(_time), ball_touch*, kick, sim_time.
+    Frozen at the fall / divergence / rest tick: trunk_final, trunk_quat_final,
+    ball_final, ball_max_speed(_time), ball_touch*, kick, ball_rest_since, sim_time.
     """
 
     fell: np.ndarray  # (B,) bool
@@ -79,7 +85,7 @@ class BatchResult:
     diverge_code: np.ndarray  # (B,) int32 core.sanity code of the failed check (sanity.OK: none)
     diverge_value: np.ndarray  # (B,) the offending speed (nan for a non-finite state)
     diverge_index: np.ndarray  # (B,) int32: the joint (JOINT_NAMES) / body (body_names) / 0 qpos, 1 qvel
-    sim_time: np.ndarray  # (B,) time of the outcome (fall / divergence time, else the horizon)
+    sim_time: np.ndarray  # (B,) time of the outcome (fall / divergence / rest time, else the horizon)
     trunk_start: np.ndarray  # (B, 3)
     trunk_final: np.ndarray  # (B, 3)
     trunk_quat_final: np.ndarray  # (B, 4)
@@ -95,16 +101,20 @@ class BatchResult:
     ball_placed: np.ndarray | None = None  # (B,) bool: a BallPlacement happened
     ball_place_time: np.ndarray | None = None  # (B,) s, nan if not placed
     kick: dict = field(default_factory=dict)  # kick_metrics.summary keys -> (B,) arrays (nan: not measured)
+    ball_rest_since: np.ndarray | None = None  # (B,) kick_metrics.rest_since at the end (nan: the ball moved)
+    ball_rested: np.ndarray | None = None  # (B,) bool: the trial ended because its ball rested (rest_after)
+    ticks_run: np.ndarray | None = None  # (B,) control ticks the trial's device ran (the batch's early stop)
     record_t: np.ndarray | None = None  # (R,) times of the decimated series
-    ball_traj: np.ndarray | None = None  # (B, R, 3), not frozen
+    ball_traj: np.ndarray | None = None  # (B, R, 3), not frozen; nan after the trial's device stopped
     trunk_traj: np.ndarray | None = None  # (B, R, 3), not frozen
     touch_geom_names: tuple[str, ...] = BALL_CONTACT_GEOMS
     body_names: tuple[str, ...] = ()  # the robot bodies diverge_index names (BODY_SPEED)
     compile_time: float = 0.0  # s, ahead-of-time compile(s) done by this call
     run_time: float = 0.0  # s, device execution of all chunks (blocked until ready)
-    n_ticks: int = 0
+    n_ticks: int = 0  # the horizon, control ticks
     decimation: int = 0
-    chunk_size: int = 0
+    chunk_size: int = 0  # trials per device call, all devices together (a multiple of n_devices)
+    n_devices: int = 1
     settings: dict = field(default_factory=dict)
 
     @property
@@ -113,26 +123,22 @@ class BatchResult:
 
     @property
     def physics_steps(self) -> int:
-        return self.n_trials * self.n_ticks * self.decimation
+        """Physics steps computed for the trials (their devices' ticks, frozen trials
+        included, padding not): the device's work."""
+        ticks = self.ticks_run if self.ticks_run is not None else np.full(self.n_trials, self.n_ticks)
+        return int(np.sum(ticks, dtype=np.int64)) * self.decimation
+
+    @property
+    def trial_steps(self) -> int:
+        """Physics steps of the trials themselves (each up to its outcome: sim_time)."""
+        h = self.settings.get("timestep", 0.0)
+        return int(np.sum(np.round(self.sim_time / h))) if h else 0
 
     @property
     def ball_distance(self) -> np.ndarray:
         """Horizontal ball travel, final minus start (m)."""
         d = self.ball_final[:, :2] - self.ball_start[:, :2]
         return np.sqrt((d * d).sum(axis=1))
-
-    @property
-    def ball_displacement(self) -> np.ndarray:
-        return self.ball_final - self.ball_start
-
-    @property
-    def launch_speed(self) -> np.ndarray:
-        """3-D ball speed at the end of the first foot-ball contact (kick_metrics)."""
-        return self.kick.get("ball_speed3d_after_contact", np.full(self.n_trials, np.nan))
-
-    @property
-    def trunk_displacement(self) -> np.ndarray:
-        return self.trunk_final - self.trunk_start
 
     def diverge_error(self, i: int) -> str:
         """What diverged in trial `i` and when (core.sanity.describe); "" if nothing did."""
@@ -145,15 +151,6 @@ class BatchResult:
                 sanity.BODY_SPEED: self.body_names[j] if j < len(self.body_names) else f"body {j}"}.get(code, "")
         return sanity.describe(code, float(self.diverge_time[i]), float(self.diverge_value[i]), name)
 
-    def trial(self, i: int) -> dict[str, Any]:
-        out = {}
-        for k, v in self.__dict__.items():
-            if isinstance(v, np.ndarray) and v.ndim >= 1 and v.shape[0] == self.n_trials and k != "record_t":
-                out[k] = v[i]
-        out.update({f"kick_{k}": v[i] for k, v in self.kick.items()})
-        out["ball_distance"] = float(self.ball_distance[i])
-        return out
-
 
 @dataclass(frozen=True)
 class BallPlacement:
@@ -161,13 +158,16 @@ class BallPlacement:
     broadcast): after the tick that reaches `time`, the ball is put at rest `offset`
     (forward, left) in the heading frame of `yaw` from the measured foot tip of leg
     `side`; the kick metrics (BatchResult.kick) start with it and sample until
-    `window_end`."""
+    `window_end`. The trial ends at the first tick at or after `rest_after` where its
+    ball has rested (core.kick_metrics.ball_rested; kick trials: the end of the walk,
+    as kickbench.kick_trial); inf: at the horizon (or a fall / divergence)."""
 
     time: Any  # (B,) s
     side: Any  # (B,) 0 left / 1 right (core.gait.LEFT / RIGHT)
     offset: Any  # (B, 2) m, (forward, left) of the foot tip in the heading frame
     yaw: Any  # (B,) rad, heading
     window_end: Any = math.inf  # (B,) s: last kick-metrics sample (kick_trial.kick_window_end); leg = side
+    rest_after: Any = math.inf  # (B,) s: the trial may end on a resting ball from this time on
 
     def arrays(self, n: int, fd) -> Placement:
         """The placement as (n,) host arrays in float dtype `fd` (the loop's Placement)."""
@@ -175,13 +175,15 @@ class BallPlacement:
                          np.broadcast_to(np.asarray(self.side), (n,)).astype(np.int32),
                          np.broadcast_to(np.asarray(self.offset, float), (n, 2)).astype(fd),
                          np.broadcast_to(np.asarray(self.yaw, float), (n,)).astype(fd),
-                         np.broadcast_to(np.asarray(self.window_end, float), (n,)).astype(fd))
+                         np.broadcast_to(np.asarray(self.window_end, float), (n,)).astype(fd),
+                         np.broadcast_to(np.asarray(self.rest_after, float), (n,)).astype(fd))
 
     @staticmethod
     def never(n: int, fd) -> Placement:
-        """No placement: the ball stays where it starts; the kick metrics stay off."""
+        """No placement: the ball stays where it starts; the kick metrics stay off; the
+        trial runs to the horizon (or a fall / divergence)."""
         return Placement(np.full(n, np.inf, fd), np.zeros(n, np.int32), np.zeros((n, 2), fd), np.zeros(n, fd),
-                         np.full(n, np.inf, fd))
+                         np.full(n, np.inf, fd), np.full(n, np.inf, fd))
 
 
 def stack_plans(plans: list[Plan]) -> Plan:
@@ -199,7 +201,7 @@ class CompileKey(NamedTuple):
     controller: ControllerConfig  # the controller's step is a function of its config ...
     robot: Robot  # ... and robot (frozen, hashable: compared by value)
     servo: bytes  # servo_key(ServoParams): the servo constants
-    batch: int
+    batch: int  # trials per call, all devices together
     n_ticks: int
     plan_size: int
     decimation: int
@@ -207,6 +209,68 @@ class CompileKey(NamedTuple):
     options: MjxOptions
     timestep: float
     dtype: str
+    devices: tuple  # the mesh's device ids
+    stop_ticks: int  # control ticks per early-stop check
+
+
+def enable_compile_cache() -> str | None:
+    """Turn on jax's persistent compilation cache, so that a second process compiling
+    the same program (same shapes, options, devices, jax and XLA versions) reads it
+    from disk instead of compiling it (tracing and lowering still run). The folder:
+    KICKBENCH_JAX_CACHE, default ~/.cache/kickbench/jax ("off" or "": no cache); a
+    folder set for jax by other means (JAX_COMPILATION_CACHE_DIR, jax.config) is kept
+    unless KICKBENCH_JAX_CACHE names one. Programs that compile in more than
+    JAX_CACHE_MIN_COMPILE_S are written. Returns the folder (None: no cache). Takes
+    effect for a process only before its first compile that used the cache."""
+    import jax
+    env = os.environ.get("KICKBENCH_JAX_CACHE")
+    if env is not None and env.strip().lower() in ("", "0", "off", "none"):
+        return None
+    current = jax.config.jax_compilation_cache_dir
+    if env is None and current:
+        return current
+    path = os.path.abspath(os.path.expanduser(env or DEFAULT_JAX_CACHE))
+    try:
+        os.makedirs(path, exist_ok=True)
+    except OSError as e:
+        import warnings
+        warnings.warn(f"kickbench: no jax compilation cache ({path}: {e})", stacklevel=2)
+        return None
+    if current != path:
+        jax.config.update("jax_compilation_cache_dir", path)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", JAX_CACHE_MIN_COMPILE_S)
+    return path
+
+
+DEFAULT_JAX_CACHE = "~/.cache/kickbench/jax"
+JAX_CACHE_MIN_COMPILE_S = 0.5
+
+
+def resolve_devices(device=None, devices=None) -> tuple:
+    """The jax devices a batch is sharded over: `device` alone if given; else `devices`
+    (a count of jax.devices()' first, "all", or a sequence of devices); else
+    KICKBENCH_MJX_DEVICES (a count or "all"); else all of jax.devices()."""
+    import jax
+    if device is not None:
+        return (device,)
+    if devices is None:
+        devices = os.environ.get("KICKBENCH_MJX_DEVICES", "all").strip() or "all"
+    avail = jax.devices()
+    if isinstance(devices, str):
+        if devices.lower() == "all":
+            return tuple(avail)
+        try:
+            devices = int(devices)
+        except ValueError:
+            raise ValueError(f"KICKBENCH_MJX_DEVICES / devices must be a count or 'all', got {devices!r}") from None
+    if isinstance(devices, (int, np.integer)):
+        if not 1 <= devices <= len(avail):
+            raise ValueError(f"MJX devices: asked for {devices}, jax has {len(avail)} ({avail})")
+        return tuple(avail[:int(devices)])
+    devices = tuple(devices)
+    if not devices:
+        raise ValueError("MJX devices: an empty sequence")
+    return devices
 
 
 # --------------------------------------------------------------------------- backend
@@ -216,19 +280,36 @@ class MjxBackend(Backend):
     cases = frozenset({"kick"})  # walks: the batch loop has no walk outcome (distance, drift); CPU backends
     extra = "mjx"
 
-    def __init__(self, options: MjxOptions | None = None, device=None) -> None:
+    def __init__(self, options: MjxOptions | None = None, device=None, devices=None,
+                 stop_check_ticks: int | None = None, early_stop: bool | None = None) -> None:
+        """device: one jax device to run on; devices: a count of jax.devices()' first,
+        "all" or a sequence of devices to shard each batch over (default
+        KICKBENCH_MJX_DEVICES, else all; resolve_devices). stop_check_ticks: control
+        ticks between two checks whether every trial is done (KICKBENCH_MJX_STOP_TICKS,
+        default 25 = 0.25 s). early_stop: end kick trials when their ball rests and a
+        device's batch when all its trials are done (KICKBENCH_MJX_EARLY_STOP=0: off,
+        every trial runs to the horizon unless it falls or diverges)."""
         super().__init__()
         self.options = options or MjxOptions()
         self.device = device
+        self._devices_arg = devices
+        self.devices: tuple = ()
+        self.stop_check_ticks = int(stop_check_ticks or os.environ.get("KICKBENCH_MJX_STOP_TICKS", "25"))
+        if self.stop_check_ticks < 1:
+            raise ValueError(f"stop_check_ticks must be >= 1, got {self.stop_check_ticks}")
+        self.early_stop = (os.environ.get("KICKBENCH_MJX_EARLY_STOP", "1").strip() not in ("0", "off", "false")
+                           if early_stop is None else bool(early_stop))
         self.mjx_model: MjxModel | None = None
         self._compiled: dict[CompileKey, Any] = {}
         self.compile_times: dict[CompileKey, float] = {}
+        self.compile_cache: str | None = None  # the persistent cache's folder (enable_compile_cache)
         self._d = None  # single-trial data (reset / step / observe)
         self._single: dict[tuple, Any] = {}
         self._servo_by_key: dict[bytes, ServoParams] = {}
-        # Trials per device call when the runner batches kick cells (kickbench.batch_kicks);
-        # KICKBENCH_MJX_CHUNK overrides (GPU memory).
-        self.chunk_size = int(os.environ.get("KICKBENCH_MJX_CHUNK", "4096"))
+        # Trials per device and call when the runner batches kick cells (kickbench.batch_kicks);
+        # KICKBENCH_MJX_CHUNK overrides (GPU memory). chunk_size is that times the device count.
+        self.chunk_per_device = int(os.environ.get("KICKBENCH_MJX_CHUNK", "4096"))
+        self.chunk_size = self.chunk_per_device
 
     @classmethod
     def engine_version(cls) -> str:
@@ -240,12 +321,16 @@ class MjxBackend(Backend):
     # -- model ---------------------------------------------------------------
     def build(self, scene: Scene, options: MjxOptions | None = None) -> None:
         """Compile `scene` for MJX with `options` (default: the constructor's) on the
-        backend's device (default: jax's first). Drops every compiled program."""
+        backend's devices (resolve_devices). Drops every compiled program."""
         if options is not None:
             self.options = options
+        self.compile_cache = enable_compile_cache()
         self.scene = scene
-        self.mjx_model = build_model(scene, self.options, self.device)
+        if not self.devices:  # resolved once (a rebuild keeps them)
+            self.devices = resolve_devices(self.device, self._devices_arg)
+        self.mjx_model = build_model(scene, self.options, self.devices)
         self.device = self.mjx_model.device
+        self.chunk_size = self.chunk_per_device * len(self.devices)
         self._compiled.clear()
         self.compile_times.clear()
         self._d = None
@@ -273,8 +358,9 @@ class MjxBackend(Backend):
         return self.mjx_model.float_dtype
 
     def settings(self) -> dict[str, Any]:
-        """Every MJX setting that differs from / matters versus the CPU reference."""
-        return self.mjx_model.settings()
+        """Every MJX setting that differs from / matters versus the CPU reference, and
+        how the batch runs (devices, early stop)."""
+        return dict(self.mjx_model.settings(), early_stop=self.early_stop, stop_check_ticks=self.stop_check_ticks)
 
     def _physics_step_fn(self, servo: ServoParams):
         """mjx_loop.physics_step_fn of the built model (tests)."""
@@ -288,25 +374,38 @@ class MjxBackend(Backend):
                     record_every: int) -> CompileKey:
         return CompileKey(controller.config, controller.robot, servo_key(servo), int(batch), int(n_ticks),
                           int(plan_size), self._decimation(controller), int(record_every), self.options,
-                          float(self.timestep), str(self.float_dtype))
+                          float(self.timestep), str(self.float_dtype), tuple(d.id for d in self.devices),
+                          int(self.stop_check_ticks))
+
+    def _shardings(self):
+        """(batch-sharded, replicated) NamedShardings of the backend's mesh."""
+        from jax.sharding import NamedSharding, PartitionSpec
+        mesh = self.mjx_model.mesh
+        return NamedSharding(mesh, PartitionSpec(AXIS)), NamedSharding(mesh, PartitionSpec())
 
     def compile_batch(self, controller: Controller, batch: int, n_ticks: int, plan_size: int,
                       servo: ServoParams | None = None, record_every: int = 0) -> tuple[Any, float]:
-        """Ahead-of-time compile for one (batch, horizon, plan size) shape; cached by
-        `compile_key`. Returns (executable, compile seconds spent now: 0 when cached)."""
+        """Ahead-of-time compile for one (batch, horizon, plan size) shape, `batch` (all
+        devices together) a multiple of the device count; cached by `compile_key` (and
+        on disk: enable_compile_cache). Returns (executable, seconds spent now: tracing,
+        lowering and compiling or reading the persistent cache; 0 when in memory)."""
         if self.mjx_model is None:
             raise RuntimeError("MjxBackend.compile_batch: call build(scene) first")
+        if batch % len(self.devices):
+            raise ValueError(f"batch {batch} is not a multiple of the {len(self.devices)} devices")
         import jax
         servo = servo or servo_params(controller.robot)
         key = self.compile_key(controller, servo, batch, n_ticks, plan_size, record_every)
         if key in self._compiled:
             return self._compiled[key], 0.0
         mm, fd = self.mjx_model, self.float_dtype
-        fn = make_batch_fn(mm, controller, servo, n_ticks, key.decimation, record_every)
+        fn = make_batch_fn(mm, controller, servo, n_ticks, key.decimation, record_every, self.stop_check_ticks)
+        bs, rs = self._shardings()
         S = jax.ShapeDtypeStruct
         t = time.perf_counter()
-        exe = fn.lower(mm.mx, mm.dx0, plan_spec(batch, plan_size, fd), S((batch, self.model.nq), fd),
-                       S((batch, self.model.nv), fd), placement_spec(batch, fd)).compile()
+        exe = fn.lower(mm.mx, mm.dx0, plan_spec(batch, plan_size, fd, bs), S((batch, self.model.nq), fd, sharding=bs),
+                       S((batch, self.model.nv), fd, sharding=bs), placement_spec(batch, fd, bs),
+                       S((), np.bool_, sharding=rs)).compile()
         dt = time.perf_counter() - t
         self._compiled[key] = exe
         self.compile_times[key] = dt
@@ -315,17 +414,26 @@ class MjxBackend(Backend):
     def simulate_batch(self, controller: Controller, plans: Plan, ball_pos, duration: float, *,
                        ball_vel=None, base_linvel=None, ball_place: BallPlacement | None = None,
                        servo: ServoParams | None = None, chunk_size: int | None = None,
-                       record_every: int = 0) -> BatchResult:
+                       record_every: int = 0, early_stop: bool | None = None) -> BatchResult:
         """Run every trial of `plans` (a Plan whose leaves have a leading batch dim,
-        see stack_plans) for `duration` s in the closed loop, `chunk_size` trials at a
-        time (default: all; the last chunk is padded, so one compiled shape serves all
-        chunks).
+        see stack_plans) for `duration` s in the closed loop, `chunk_size` trials per
+        device call (all devices together; default: all), rounded up to a multiple of
+        the device count. Each call's trials are sharded over the devices; a call with
+        fewer trials (the last, or a batch smaller than chunk_size) is padded
+        (repeating the last trial; the padding is dropped), so one compiled shape serves
+        all calls, and a trial's result does not depend on where it falls in the batch
+        (it does depend on the trials per device and call: XLA compiles the batch's
+        float32 arithmetic for its shape).
 
         ball_pos: (B, 3) or (3,) initial ball position; ball_vel, base_linvel: initial
         ball / trunk linear velocity, (B, 3), (3,) or None (at rest). ball_place: a
         BallPlacement, or None (no placement, no kick metrics). servo: default
         servo_params(controller.robot). record_every: > 0 records ball and trunk
-        positions every that many control ticks (BatchResult.ball_traj / trunk_traj)."""
+        positions every that many control ticks (BatchResult.ball_traj / trunk_traj).
+        early_stop (default: the backend's): a trial ends when its ball rests after
+        ball_place.rest_after, and a device stops when all its trials are done (the
+        results do not change: finished trials are frozen); off: every trial and device
+        runs the horizon, as if every rest_after were inf."""
         import jax
         if self.mjx_model is None:
             raise RuntimeError("MjxBackend.simulate_batch: call build(scene) first")
@@ -339,26 +447,34 @@ class MjxBackend(Backend):
             raise ValueError("plans must be a stacked Plan with a leading batch dimension (see stack_plans)")
         plan_size = int(plans.t0.shape[1])
         n_ticks = int(round(duration / controller.config.dt))
-        chunk = min(n, chunk_size) if chunk_size else n
+        nd = len(self.devices)
+        chunk = int(chunk_size) if chunk_size else n
+        chunk = -(-chunk // nd) * nd  # a multiple of the device count
+        early_stop = self.early_stop if early_stop is None else bool(early_stop)
         ball_pos = np.broadcast_to(np.asarray(ball_pos, float), (n, 3))
         ball_vel = None if ball_vel is None else np.broadcast_to(np.asarray(ball_vel, float), (n, 3))
         qpos, qvel = initial_qpos_qvel(mm, controller, plans, ball_pos, ball_vel, base_linvel)
         fd = self.float_dtype
         plans = plan_to_device_dtype(plans, fd)
         place = BallPlacement.never(n, fd) if ball_place is None else ball_place.arrays(n, fd)
+        if not early_stop:
+            place = place._replace(rest_after=np.full(n, np.inf, fd))
         exe, compile_s = self.compile_batch(controller, chunk, n_ticks, plan_size, servo, record_every)
-        outs = []
+        bs, rs = self._shardings()
+        stop = jax.device_put(np.bool_(early_stop), rs)
+        outs, ticks = [], []
         run_s = 0.0
         for lo in range(0, n, chunk):
-            idx = np.minimum(np.arange(lo, lo + chunk), n - 1)  # pad the last chunk by repetition
-            args = [jax.device_put(a, self.device) for a in
+            idx = np.minimum(np.arange(lo, lo + chunk), n - 1)  # pad the last call by repetition
+            args = [jax.device_put(a, bs) for a in
                     (Plan(*(x[idx] for x in plans)), qpos[idx], qvel[idx], Placement(*(p[idx] for p in place)))]
             jax.block_until_ready(args)
             t = time.perf_counter()
-            res = jax.block_until_ready(exe(mm.mx, mm.dx0, *args))
+            res, dev_ticks = jax.block_until_ready(exe(mm.mx, mm.dx0, *args, stop))
             run_s += time.perf_counter() - t
             k = min(chunk, n - lo)
             outs.append(jax.tree_util.tree_map(lambda v: np.asarray(v)[:k], res))
+            ticks.append(np.repeat(np.asarray(dev_ticks), chunk // nd)[:k])
         res = jax.tree_util.tree_map(lambda *v: np.concatenate(v), *outs)
         rec_t = None
         if record_every > 0:
@@ -375,21 +491,24 @@ class MjxBackend(Backend):
             unreachable_ticks=res.unreachable_ticks, ball_placed=res.ball_placed,
             ball_place_time=res.ball_place_time, record_t=rec_t, ball_traj=res.ball_traj,
             kick=dict(res.kick), trunk_traj=res.trunk_traj, body_names=mm.body_names,
+            ball_rest_since=res.rest_since, ball_rested=res.rested, ticks_run=np.concatenate(ticks),
             compile_time=compile_s, run_time=run_s, n_ticks=n_ticks,
-            decimation=self._decimation(controller), chunk_size=chunk, settings=self.settings())
+            decimation=self._decimation(controller), chunk_size=chunk, n_devices=nd, settings=self.settings())
 
     # -- raw stepping (benchmarks) ------------------------------------------------
     def raw_step_fn(self, n_steps: int):
-        """jit(vmap(n_steps x mjx.step)) with zero controls: (mx, qpos (B,nq), qvel (B,nv)) -> qpos."""
+        """jit(vmap(n_steps x mjx.step)) with zero controls: (mx, dx0, qpos (B,nq), qvel (B,nv))
+        -> qpos, the batch sharded over the backend's devices (B a multiple of their count)."""
         import jax
         from mujoco import mjx
+        bs, rs = self._shardings()
 
         def one(mx, dx0, qpos, qvel):
             d = dx0.replace(qpos=qpos, qvel=qvel)
             d, _ = jax.lax.scan(lambda d, _: (mjx.step(mx, d), None), d, None, length=n_steps)
             return d.qpos
 
-        return jax.jit(jax.vmap(one, in_axes=(None, None, 0, 0)))
+        return jax.jit(jax.vmap(one, in_axes=(None, None, 0, 0)), in_shardings=(rs, rs, bs, bs), out_shardings=bs)
 
     def initial_batch_state(self, controller: Controller, plans: Plan, ball_pos, ball_vel=None):
         """Host (qpos, qvel) arrays of the closed loop's initial state, for benchmarks."""
@@ -553,5 +672,5 @@ def servo_key(servo: ServoParams) -> bytes:
     return repr(parts).encode()
 
 
-__all__ = ["BallPlacement", "BatchResult", "CompileKey", "MjxBackend", "MjxOptions", "FAST", "REFERENCE_LIKE",
-           "stack_plans"]
+__all__ = ["BallPlacement", "BatchResult", "CompileKey", "MjxBackend", "MjxOptions", "enable_compile_cache",
+           "resolve_devices", "stack_plans"]

@@ -1,15 +1,18 @@
-"""The MJX closed loop: one pure, jitted function per (batch size, horizon, plan
-size) shape over a typed carry::
+"""The MJX closed loop: one pure, jitted program per (batch size, horizon, plan
+size, devices) shape over a typed carry::
 
-    vmap over trials:
-      lax.scan over control ticks (controller.config.dt), carry `Carry(d, cs, out)`:
-        controller.step(jnp, plan, state, Obs(trunk quat, trunk gyro))
-        lax.scan over `decimation` physics substeps (scene.timestep), carry `SubCarry`:
-          servo_torque(jnp, ...) -> qfrc_applied       (core.servo)
-          rolling_resistance(jnp, ...) -> xfrc_applied  (core.turf, ball body)
-          mjx.step
-        physical sanity (core.sanity), fall check, per-trial `Outcome` update
-        ball placement
+    shard_map over the devices (mesh axis AXIS; each device its slice of the batch):
+      lax.while_loop over chunks of `stop_ticks` control ticks, until the horizon or
+      (early stop) until every trial of the slice is done:
+        lax.scan over the chunk's control ticks (controller.config.dt), carry `Carry(d, cs, out)`,
+        vmapped over the slice's trials:
+          controller.step(jnp, plan, state, Obs(trunk quat, trunk gyro))
+          lax.scan over `decimation` physics substeps (scene.timestep), carry `SubCarry`:
+            servo_torque(jnp, ...) -> qfrc_applied       (core.servo)
+            rolling_resistance(jnp, ...) -> xfrc_applied  (core.turf, ball body)
+            mjx.step
+          physical sanity (core.sanity), fall check, per-trial `Outcome` update
+          the rest rule (core.kick_metrics.rest_since), ball placement
 
 which is exactly the loop of kickbench.sim.simulate, with the torques and the turf
 wrench computed at every physics step. A trial that falls (trunk origin z <
@@ -21,7 +24,12 @@ state and after every tick, in that order, like kickbench.sim.check_finite) keep
 simulating (vmap lanes cannot stop), but its outcome is frozen at that tick, as if
 the CPU loop had stopped there (``stop_on_fall=True``); the failed check is
 recorded as `Outcome.diverge_code` (a core.sanity code), `diverge_value` (the
-offending speed) and `diverge_index` (the joint or body, see `Outcome`).
+offending speed) and `diverge_index` (the joint or body, see `Outcome`). A kick
+trial whose ball has rested (core.kick_metrics.ball_rested: below REST_SPEED on
+the ground for REST_TIME) at a tick from `Placement.rest_after` on (the end of its
+walk) ends there the same way, as kickbench.kick_trial's on_tick stops the CPU
+trial. The while loop ends when every trial of the device's slice is done, so a
+batch costs the ticks of its slowest trial, rounded up to a chunk.
 
 The kick metrics (core.kick_metrics) are evaluated inside the physics sub-step scan
 with the same functions and sampling rule as the CPU loop (every physics step of a
@@ -41,29 +49,34 @@ from ..core.gait import KICK_PARAMS, Plan
 from ..core.kinematics import quat_to_mat
 from ..core.robot import JOINT_NAMES, LEG_JOINTS
 from ..core.servo import ServoParams, actuator_torque, servo_torque
-from .mjx_model import MjxModel
+from .mjx_model import AXIS, MjxModel
+
+LANES = "lanes"  # the vmap axis of one device's trials
 
 
 class Placement(NamedTuple):
     """Mid-run ball placement, per trial (device arrays): after the tick that reaches
     `time`, the ball is put at rest at `offset` (forward, left in the heading frame of
     `yaw`) from the measured foot tip of leg `side`; the kick metrics sample until
-    `window_end`. time = inf: never."""
+    `window_end`. time = inf: never. The trial ends when its ball rests after
+    `rest_after` (inf: it runs to the horizon unless it falls or diverges)."""
 
     time: Any  # () s
     side: Any  # () int32, 0 left / 1 right
     offset: Any  # (2,) m
     yaw: Any  # () rad
     window_end: Any  # () s
+    rest_after: Any  # () s: the trial ends at the first tick from this time on where its ball has
+    #                  rested (kick_metrics.ball_rested; kick trials: the end of the walk); inf: never
 
 
 class Outcome(NamedTuple):
     """Per-trial outcomes (one trial; the batch function returns them with a leading
     batch dim, `kick` then holding kick_metrics.summary's dict). Frozen at the fall /
-    divergence tick: trunk_final, trunk_quat_final, ball_final, ball_final_speed,
-    ball_max_speed(_time), ball_touch*, kick, sim_time."""
+    divergence / rest tick: trunk_final, trunk_quat_final, ball_final, ball_final_speed,
+    ball_max_speed(_time), ball_touch*, kick, rest_since, sim_time."""
 
-    done: Any  # bool: fell or diverged (the outcome is frozen)
+    done: Any  # bool: fell, diverged or rested (the outcome is frozen)
     fell: Any
     fall_time: Any  # nan if not fallen
     diverged: Any  # bool: a core.sanity check failed
@@ -72,7 +85,7 @@ class Outcome(NamedTuple):
     diverge_value: Any  # the offending speed (m/s, rad/s; nan for a non-finite state)
     diverge_index: Any  # int32: NON_FINITE 0 qpos / 1 qvel; JOINT_SPEED the joint (JOINT_NAMES);
     #                      BODY_SPEED the body (MjxModel.body_names); else 0
-    sim_time: Any  # time of the outcome (fall / divergence time, else the horizon)
+    sim_time: Any  # time of the outcome (fall / divergence / rest time, else the horizon)
     trunk_start: Any  # (3,)
     trunk_final: Any  # (3,)
     trunk_quat_final: Any  # (4,)
@@ -87,6 +100,8 @@ class Outcome(NamedTuple):
     ball_place_time: Any  # nan if not placed
     unreachable_ticks: Any  # int32: ticks where the leg IK target was out of reach
     kick: Any  # km.KickMetrics (the summary dict in the batch function's result)
+    rest_since: Any  # kick_metrics.rest_since at the last tick that counted (nan: the ball was moving)
+    rested: Any  # bool: the trial ended because its ball rested after Placement.rest_after
     ball_traj: Any = None  # (R, 3), not frozen; None unless recording
     trunk_traj: Any = None  # (R, 3)
 
@@ -197,12 +212,23 @@ def body_velocities(mm: MjxModel, d):
 
 
 def make_batch_fn(mm: MjxModel, controller: Controller, servo: ServoParams, n_ticks: int,
-                  decimation: int, record_every: int) -> Callable:
-    """jit(vmap(one trial)): (mx, dx0, plan, qpos0, qvel0, place: Placement) -> Outcome
-    (leading batch dim; `kick` the kick_metrics.summary dict). `record_every` > 0
-    records ball and trunk positions every that many ticks (ball_traj, trunk_traj)."""
+                  decimation: int, record_every: int, stop_ticks: int) -> Callable:
+    """One jitted program over the mesh of `mm` (mm.mesh: the devices, axis AXIS):
+    (mx, dx0, plan, qpos0, qvel0, place: Placement, early_stop) -> (Outcome, ticks).
+
+    Every per-trial argument and result has a leading batch dim sharded over AXIS
+    (the batch a multiple of the device count); mx, dx0 and the scalar `early_stop`
+    are replicated. Each device runs its shard (`shard_map`, no collectives): the
+    control ticks in chunks of `stop_ticks` (a lax.scan) inside a lax.while_loop
+    that ends after the horizon (`n_ticks`) or, when `early_stop`, as soon as every
+    trial of the shard is done (fell, diverged, or its ball rested after
+    place.rest_after: kick_metrics.ball_rested). `ticks` (one per device) is how
+    many ticks that device ran. Outcome's `kick` is the kick_metrics.summary dict;
+    `record_every` > 0 records ball and trunk positions every that many ticks
+    (ball_traj, trunk_traj; nan after the shard stopped)."""
     import jax
     import jax.numpy as jnp
+    from jax.sharding import PartitionSpec as P
 
     phys = physics_step_fn(mm, servo)
     dt = controller.config.dt
@@ -213,6 +239,8 @@ def make_batch_fn(mm: MjxModel, controller: Controller, servo: ServoParams, n_ti
     cos_tilt = math.cos(sanity.FALL_TILT)
     n_rec = n_ticks // record_every + 1 if record_every > 0 else 0
     legs = [np.array([qadr[JOINT_NAMES.index(f"{p}_{j}")] for j in LEG_JOINTS]) for p in "lr"]
+    K = max(1, min(int(stop_ticks), n_ticks))
+    n_chunks = -(-n_ticks // K)
 
     def kick_sample(d, t, side):
         """kick_metrics.Sample of the state `d` for the leg `side` (0 left, 1 right)."""
@@ -250,124 +278,163 @@ def make_batch_fn(mm: MjxModel, controller: Controller, servo: ServoParams, n_ti
             ball_placed=jnp.asarray(False), ball_place_time=nan,
             unreachable_ticks=jnp.asarray(0, jnp.int32),
             kick=km.init(jnp, place.side, radius, -jnp.inf, qpos0[bq:bq + 3]),  # inactive until placed
-            ball_traj=jnp.zeros((n_rec, 3), fdt).at[0].set(qpos0[bq:bq + 3]) if n_rec else None,
-            trunk_traj=jnp.zeros((n_rec, 3), fdt).at[0].set(qpos0[rq:rq + 3]) if n_rec else None,
+            rest_since=nan, rested=jnp.asarray(False),
+            ball_traj=jnp.full((n_rec, 3), jnp.nan, fdt).at[0].set(qpos0[bq:bq + 3]) if n_rec else None,
+            trunk_traj=jnp.full((n_rec, 3), jnp.nan, fdt).at[0].set(qpos0[rq:rq + 3]) if n_rec else None,
         )
 
-    def one(mx, dx0, plan, qpos0, qvel0, place: Placement):
+    def init(dx0, plan, qpos0, qvel0, place: Placement) -> Carry:
         fdt = qpos0.dtype
-        nan = jnp.asarray(jnp.nan, fdt)
         d = dx0.replace(qpos=qpos0, qvel=qvel0)
         cs = controller.init_state(jnp, plan)
         cs = CtrlState(*(jnp.asarray(x, fdt) for x in cs))
+        return Carry(d, cs, initial_outcome(qpos0, qvel0, place))
 
-        def tick(carry: Carry, i) -> tuple[Carry, None]:
-            d, cs, out = carry
-            obs = Obs(d.qpos[rq + 3:rq + 7], d.qvel[rd + 3:rd + 6])
-            cs, q_ref, info = controller.step(jnp, plan, cs, obs)
-            # Times from the tick counter: one rounding each, no float32 drift of
-            # an accumulated time (the CPU loop accumulates in float64).
-            t0 = (i * dt).astype(fdt)
-            t_now = ((i + 1) * dt).astype(fdt)
-            cs = cs._replace(t=t_now)
-            q_ref = q_ref.astype(fdt)
-            alive = ~out.done
+    def tick(mx, plan, place: Placement, carry: Carry, i) -> Carry:
+        """Control tick `i` (0-based; ticks at or past the horizon change no outcome) of one trial."""
+        d, cs, out = carry
+        fdt = d.qpos.dtype
+        nan = jnp.asarray(jnp.nan, fdt)
+        obs = Obs(d.qpos[rq + 3:rq + 7], d.qvel[rd + 3:rd + 6])
+        cs, q_ref, info = controller.step(jnp, plan, cs, obs)
+        # Times from the tick counter: one rounding each, no float32 drift of
+        # an accumulated time (the CPU loop accumulates in float64).
+        t0 = (i * dt).astype(fdt)
+        t_now = ((i + 1) * dt).astype(fdt)
+        cs = cs._replace(t=t_now)
+        q_ref = q_ref.astype(fdt)
+        alive = ~out.done & (i < n_ticks)
 
-            # Kick metrics: every physics step of this tick if kick_metrics.fine
-            # says so now, else its last step (kickbench.kick_trial's rule).
-            fine = km.fine(jnp, out.kick)
+        # Kick metrics: every physics step of this tick if kick_metrics.fine
+        # says so now, else its last step (kickbench.kick_trial's rule).
+        fine = km.fine(jnp, out.kick)
 
-            def sub(c: SubCarry, k) -> tuple[SubCarry, None]:
-                d, speed, touch_now, _ = phys(mx, c.d, q_ref)
-                t_after = t0 + ((k + 1) * h).astype(fdt)
-                sampled = km.update(jnp, c.kick, kick_sample(d, t_after, c.kick.side))
-                kick = select(fine | (k == decimation - 1), sampled, c.kick)
-                vmax_t = jnp.where(speed > c.vmax, t_after, c.vmax_t)
-                vmax = jnp.maximum(c.vmax, speed)
-                first = jnp.any(touch_now) & jnp.isnan(c.touch_t)
-                touch_t = jnp.where(first, t0 + (k * h).astype(fdt), c.touch_t)
-                return SubCarry(d, vmax, vmax_t, c.touch | touch_now, touch_t, kick), None
+        def sub(c: SubCarry, k) -> tuple[SubCarry, None]:
+            d, speed, touch_now, _ = phys(mx, c.d, q_ref)
+            t_after = t0 + ((k + 1) * h).astype(fdt)
+            sampled = km.update(jnp, c.kick, kick_sample(d, t_after, c.kick.side))
+            kick = select(fine | (k == decimation - 1), sampled, c.kick)
+            vmax_t = jnp.where(speed > c.vmax, t_after, c.vmax_t)
+            vmax = jnp.maximum(c.vmax, speed)
+            first = jnp.any(touch_now) & jnp.isnan(c.touch_t)
+            touch_t = jnp.where(first, t0 + (k * h).astype(fdt), c.touch_t)
+            return SubCarry(d, vmax, vmax_t, c.touch | touch_now, touch_t, kick), None
 
-            c0 = SubCarry(d, out.ball_max_speed, out.ball_max_speed_time, out.ball_touch_geoms,
-                          out.ball_first_touch_time, out.kick)
-            sc, _ = jax.lax.scan(sub, c0, jnp.arange(decimation))
-            d = sc.d
+        c0 = SubCarry(d, out.ball_max_speed, out.ball_max_speed_time, out.ball_touch_geoms,
+                      out.ball_first_touch_time, out.kick)
+        sc, _ = jax.lax.scan(sub, c0, jnp.arange(decimation))
+        d = sc.d
 
-            base = d.qpos[rq:rq + 3]
-            quat = d.qpos[rq + 3:rq + 7]
-            cz = 1.0 - 2.0 * (quat[1] ** 2 + quat[2] ** 2)  # cos(tilt), as sim.trunk_tilt
-            code, value, index = sanity_check(mm, d.qpos, d.qvel, body_velocities(mm, d))
-            div_now = alive & (code != sanity.OK)
-            ok = alive & ~div_now  # this tick's state counts
-            fall_now = ok & ((base[2] < sanity.FALL_HEIGHT) | (cz < cos_tilt))
-            sel = lambda new, old: jnp.where(ok, new, old)  # noqa: E731
-            new = out._replace(
-                done=out.done | div_now | fall_now,
-                fell=out.fell | fall_now,
-                fall_time=jnp.where(fall_now, t_now, out.fall_time),
-                diverged=out.diverged | div_now,
-                diverge_time=jnp.where(div_now, t_now, out.diverge_time),
-                diverge_code=jnp.where(div_now, code, out.diverge_code),
-                diverge_value=jnp.where(div_now, value, out.diverge_value),
-                diverge_index=jnp.where(div_now, index, out.diverge_index),
-                sim_time=sel(t_now, out.sim_time),
-                trunk_final=sel(base, out.trunk_final),
-                trunk_quat_final=sel(quat, out.trunk_quat_final),
-                ball_final=sel(d.qpos[bq:bq + 3], out.ball_final),
-                ball_final_speed=sel(jnp.sqrt(jnp.sum(d.qvel[bd:bd + 3] ** 2)), out.ball_final_speed),
-                ball_max_speed=sel(sc.vmax, out.ball_max_speed),
-                ball_max_speed_time=sel(sc.vmax_t, out.ball_max_speed_time),
-                ball_touch_geoms=sel(sc.touch, out.ball_touch_geoms),
-                ball_first_touch_time=sel(sc.touch_t, out.ball_first_touch_time),
-                unreachable_ticks=out.unreachable_ticks + (alive & info["unreachable"]).astype(jnp.int32),
-                kick=select(ok, sc.kick, out.kick),
-            )
-            # Ball placement (kick trials): after this tick, like an on_tick hook
-            # calling place_ball, at rest, offset (forward, left) in the heading
-            # frame from the measured foot tip; the ball's outcomes restart there.
-            now = ok & ~out.ball_placed & (t_now >= place.time)
-            tip = foot_tip(d.qpos, place.side)
-            fwd = jnp.stack([jnp.cos(place.yaw), jnp.sin(place.yaw)])
-            left = jnp.stack([-fwd[1], fwd[0]])
-            xy = tip[:2] + fwd * place.offset[0] + left * place.offset[1]
-            bpos = jnp.stack([xy[0], xy[1], jnp.asarray(radius, fdt)])
-            qpos = d.qpos.at[bq:bq + 3].set(jnp.where(now, bpos, d.qpos[bq:bq + 3]))
-            qpos = qpos.at[bq + 3:bq + 7].set(jnp.where(now, jnp.asarray([1.0, 0.0, 0.0, 0.0], fdt),
-                                                        d.qpos[bq + 3:bq + 7]))
-            qvel = d.qvel.at[bd:bd + 6].set(jnp.where(now, 0.0, d.qvel[bd:bd + 6]))
-            d = d.replace(qpos=qpos, qvel=qvel)
+        base = d.qpos[rq:rq + 3]
+        quat = d.qpos[rq + 3:rq + 7]
+        cz = 1.0 - 2.0 * (quat[1] ** 2 + quat[2] ** 2)  # cos(tilt), as sim.trunk_tilt
+        code, value, index = sanity_check(mm, d.qpos, d.qvel, body_velocities(mm, d))
+        div_now = alive & (code != sanity.OK)
+        ok = alive & ~div_now  # this tick's state counts
+        fall_now = ok & ((base[2] < sanity.FALL_HEIGHT) | (cz < cos_tilt))
+        sel = lambda new, old: jnp.where(ok, new, old)  # noqa: E731
+        new = out._replace(
+            done=out.done | div_now | fall_now,
+            fell=out.fell | fall_now,
+            fall_time=jnp.where(fall_now, t_now, out.fall_time),
+            diverged=out.diverged | div_now,
+            diverge_time=jnp.where(div_now, t_now, out.diverge_time),
+            diverge_code=jnp.where(div_now, code, out.diverge_code),
+            diverge_value=jnp.where(div_now, value, out.diverge_value),
+            diverge_index=jnp.where(div_now, index, out.diverge_index),
+            sim_time=sel(t_now, out.sim_time),
+            trunk_final=sel(base, out.trunk_final),
+            trunk_quat_final=sel(quat, out.trunk_quat_final),
+            ball_final=sel(d.qpos[bq:bq + 3], out.ball_final),
+            ball_final_speed=sel(jnp.sqrt(jnp.sum(d.qvel[bd:bd + 3] ** 2)), out.ball_final_speed),
+            ball_max_speed=sel(sc.vmax, out.ball_max_speed),
+            ball_max_speed_time=sel(sc.vmax_t, out.ball_max_speed_time),
+            ball_touch_geoms=sel(sc.touch, out.ball_touch_geoms),
+            ball_first_touch_time=sel(sc.touch_t, out.ball_first_touch_time),
+            unreachable_ticks=out.unreachable_ticks + (alive & info["unreachable"]).astype(jnp.int32),
+            kick=select(ok, sc.kick, out.kick),
+        )
+        # Ball placement (kick trials): after this tick, like an on_tick hook
+        # calling place_ball, at rest, offset (forward, left) in the heading
+        # frame from the measured foot tip; the ball's outcomes restart there.
+        now = ok & ~out.ball_placed & (t_now >= place.time)
+        # The rest rule (kick_metrics.rest_since) on this tick's state, as kick_trial's on_tick:
+        # not at the placement tick (on_tick places the ball and returns there); the trial
+        # ends (done, frozen from the next tick) when its ball has rested after rest_after.
+        since = km.rest_since(jnp, out.rest_since, t_now, d.qpos[bq:bq + 3], d.qvel[bd:bd + 3], radius)
+        upd = ok & ~now
+        rested = upd & (t_now >= place.rest_after) & km.ball_rested(jnp, since, t_now)
+        new = new._replace(rest_since=jnp.where(upd, since, out.rest_since), rested=out.rested | rested,
+                           done=new.done | rested)
+        tip = foot_tip(d.qpos, place.side)
+        fwd = jnp.stack([jnp.cos(place.yaw), jnp.sin(place.yaw)])
+        left = jnp.stack([-fwd[1], fwd[0]])
+        xy = tip[:2] + fwd * place.offset[0] + left * place.offset[1]
+        bpos = jnp.stack([xy[0], xy[1], jnp.asarray(radius, fdt)])
+        qpos = d.qpos.at[bq:bq + 3].set(jnp.where(now, bpos, d.qpos[bq:bq + 3]))
+        qpos = qpos.at[bq + 3:bq + 7].set(jnp.where(now, jnp.asarray([1.0, 0.0, 0.0, 0.0], fdt),
+                                                    d.qpos[bq + 3:bq + 7]))
+        qvel = d.qvel.at[bd:bd + 6].set(jnp.where(now, 0.0, d.qvel[bd:bd + 6]))
+        new = new._replace(
+            ball_placed=out.ball_placed | now,
+            ball_place_time=jnp.where(now, t_now, out.ball_place_time),
+            ball_start=jnp.where(now, bpos, new.ball_start),
+            ball_final=jnp.where(now, bpos, new.ball_final),
+            ball_final_speed=jnp.where(now, 0.0, new.ball_final_speed),
+            ball_max_speed=jnp.where(now, 0.0, new.ball_max_speed),
+            ball_max_speed_time=jnp.where(now, t_now, new.ball_max_speed_time),
+            ball_touch_geoms=new.ball_touch_geoms & ~now,
+            ball_first_touch_time=jnp.where(now, nan, new.ball_first_touch_time),
+            kick=select(now, km.init(jnp, place.side, radius, place.window_end, bpos), new.kick),
+        )
+        d = d.replace(qpos=qpos, qvel=qvel)
+        if n_rec:
+            j = jnp.minimum((i + 1) // record_every, n_rec - 1)
+            w = (((i + 1) % record_every) == 0) & (i < n_ticks)
             new = new._replace(
-                ball_placed=out.ball_placed | now,
-                ball_place_time=jnp.where(now, t_now, out.ball_place_time),
-                ball_start=jnp.where(now, bpos, new.ball_start),
-                ball_final=jnp.where(now, bpos, new.ball_final),
-                ball_final_speed=jnp.where(now, 0.0, new.ball_final_speed),
-                ball_max_speed=jnp.where(now, 0.0, new.ball_max_speed),
-                ball_max_speed_time=jnp.where(now, t_now, new.ball_max_speed_time),
-                ball_touch_geoms=new.ball_touch_geoms & ~now,
-                ball_first_touch_time=jnp.where(now, nan, new.ball_first_touch_time),
-                kick=select(now, km.init(jnp, place.side, radius, place.window_end, bpos), new.kick),
-            )
-            if n_rec:
-                j = (i + 1) // record_every
-                w = ((i + 1) % record_every) == 0
-                new = new._replace(
-                    ball_traj=out.ball_traj.at[j].set(
-                        jnp.where(w, d.qpos[bq:bq + 3], out.ball_traj[jnp.minimum(j, n_rec - 1)])),
-                    trunk_traj=out.trunk_traj.at[j].set(
-                        jnp.where(w, base, out.trunk_traj[jnp.minimum(j, n_rec - 1)])))
-            return Carry(d, cs, new), None
+                ball_traj=out.ball_traj.at[j].set(jnp.where(w, d.qpos[bq:bq + 3], out.ball_traj[j])),
+                trunk_traj=out.trunk_traj.at[j].set(jnp.where(w, base, out.trunk_traj[j])))
+        return Carry(d, cs, new)
 
-        final, _ = jax.lax.scan(tick, Carry(d, cs, initial_outcome(qpos0, qvel0, place)), jnp.arange(n_ticks))
-        return final.out._replace(kick=km.summary(jnp, final.out.kick))
+    def one(mx, dx0, plan, qpos0, qvel0, place: Placement, early_stop):
+        """One trial (vmapped over the device's trials, axis LANES): chunks of K ticks
+        until the horizon or, when `early_stop`, until every trial of the device is done
+        (the while loop's predicate is a psum over LANES, the same for every trial, so
+        the loop runs as one and every trial's state evolves exactly as in one long scan)."""
+        def chunk(state):
+            carry, c = state
+            carry, _ = jax.lax.scan(lambda cr, j: (tick(mx, plan, place, cr, c * K + j), None), carry,
+                                    jnp.arange(K, dtype=jnp.int32))
+            return carry, c + 1
 
-    return jax.jit(jax.vmap(one, in_axes=(None, None, 0, 0, 0, 0)))
+        def more(state):
+            carry, c = state
+            running = jax.lax.psum((~carry.out.done).astype(jnp.int32), LANES)
+            return (c < n_chunks) & ~(early_stop & (running == 0))
+
+        carry, c = jax.lax.while_loop(more, chunk, (init(dx0, plan, qpos0, qvel0, place), jnp.int32(0)))
+        out = carry.out
+        return out._replace(kick=km.summary(jnp, out.kick)), jnp.minimum(c * K, n_ticks)
+
+    vone = jax.vmap(one, in_axes=(None, None, 0, 0, 0, 0, None), axis_name=LANES)
+
+    def shard(mx, dx0, plan, qpos0, qvel0, place: Placement, early_stop):
+        """This device's slice of the batch; `ticks` (1,): the ticks it ran."""
+        out, ticks = vone(mx, dx0, plan, qpos0, qvel0, place, early_stop)
+        return out, ticks[:1]
+
+    b, rep = P(AXIS), P()
+    return jax.jit(jax.shard_map(shard, mesh=mm.mesh, in_specs=(rep, rep, b, b, b, b, rep), out_specs=(b, b),
+                                 check_vma=False))
 
 
-def plan_spec(batch: int, plan_size: int, fd) -> Plan:
-    """jax.ShapeDtypeStruct of a stacked Plan (batch, plan_size) in float dtype `fd`."""
+def plan_spec(batch: int, plan_size: int, fd, sharding=None) -> Plan:
+    """jax.ShapeDtypeStruct of a stacked Plan (batch, plan_size) in float dtype `fd`
+    (with `sharding`, e.g. the batch axis over a mesh)."""
+    import functools
+
     import jax
-    S = jax.ShapeDtypeStruct
+    S = functools.partial(jax.ShapeDtypeStruct, sharding=sharding)
     return Plan(
         t0=S((batch, plan_size), fd), dur=S((batch, plan_size), fd), ds=S((batch, plan_size), fd),
         swing=S((batch, plan_size), np.int32), foot_from=S((batch, plan_size, 2, 3), fd),
@@ -377,10 +444,13 @@ def plan_spec(batch: int, plan_size: int, fd) -> Plan:
         kick_param=S((batch, plan_size, KICK_PARAMS), fd))
 
 
-def placement_spec(batch: int, fd) -> Placement:
+def placement_spec(batch: int, fd, sharding=None) -> Placement:
+    import functools
+
     import jax
-    S = jax.ShapeDtypeStruct
-    return Placement(S((batch,), fd), S((batch,), np.int32), S((batch, 2), fd), S((batch,), fd), S((batch,), fd))
+    S = functools.partial(jax.ShapeDtypeStruct, sharding=sharding)
+    return Placement(S((batch,), fd), S((batch,), np.int32), S((batch, 2), fd), S((batch,), fd), S((batch,), fd),
+                     S((batch,), fd))
 
 
 def initial_qpos_qvel(mm: MjxModel, controller: Controller, plans: Plan, ball_pos, ball_vel=None,
@@ -412,5 +482,5 @@ def plan_to_device_dtype(plans: Plan, fd) -> Plan:
                   else np.asarray(x).astype(np.int32) for x in plans))
 
 
-__all__ = ["Carry", "Outcome", "Placement", "SubCarry", "body_velocities", "initial_qpos_qvel", "make_batch_fn",
+__all__ = ["AXIS", "Carry", "Outcome", "Placement", "SubCarry", "body_velocities", "initial_qpos_qvel", "make_batch_fn",
            "physics_step_fn", "placement_spec", "plan_spec", "plan_to_device_dtype", "sanity_check"]

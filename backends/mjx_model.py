@@ -18,6 +18,7 @@ from ..core.robot import JOINT_NAMES, Scene
 ROBOT_FLOOR_GEOMS_ALL = "all"
 ROBOT_FLOOR_GEOMS_FEET = "feet"
 FEET = ("l_foot_geom", "r_foot_geom")
+AXIS = "trials"  # the mesh axis the batch is sharded over (one jax device per slice)
 
 
 @dataclass(frozen=True)
@@ -79,23 +80,20 @@ class MjxOptions:
         return asdict(self)
 
 
-FAST = MjxOptions()  # the default set
-# The CPU reference's integrator and solver budget (slow; for checks).
-REFERENCE_LIKE = MjxOptions(iterations=50, ls_iterations=50, integrator="implicitfast")
-
-
 @dataclass(frozen=True, eq=False)
 class MjxModel:
     """A scene compiled for MJX: the host MuJoCo model, its device copy and blank
-    data, and the state and geometry indices the closed loop reads."""
+    data (replicated on every device of `mesh`), and the state and geometry indices
+    the closed loop reads."""
 
     scene: Scene
     options: MjxOptions
     model: Any  # mujoco.MjModel, after the options' surgery
     xml: str
-    mx: Any  # mjx.Model on `device`
-    dx0: Any  # mjx.Data on `device` (mjx.make_data)
-    device: Any
+    mx: Any  # mjx.Model, replicated on the mesh's devices
+    dx0: Any  # mjx.Data (mjx.make_data), replicated likewise
+    mesh: Any  # jax.sharding.Mesh of the devices, one axis (AXIS) that the batch is sharded over
+    device: Any  # the first of them (reports, single-trial use)
     float_dtype: np.dtype  # the device data's (float32 unless jax_enable_x64)
     qadr: np.ndarray  # (N_JOINTS,) qpos address of each joint, canonical order
     dadr: np.ndarray  # (N_JOINTS,) dof address of each joint
@@ -124,6 +122,7 @@ class MjxModel:
         s.update(
             impl="jax",
             device=str(self.device),
+            devices=int(self.mesh.size),
             dtype=str(self.float_dtype),
             timestep=float(m.opt.timestep),
             cone="pyramidal" if m.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL else "elliptic",
@@ -161,10 +160,12 @@ def compile_model(scene: Scene, options: MjxOptions):
     return m, xml
 
 
-def build_model(scene: Scene, options: MjxOptions, device=None) -> MjxModel:
-    """Compile `scene` with `options` and put it on `device` (default: jax's first)."""
+def build_model(scene: Scene, options: MjxOptions, devices=None) -> MjxModel:
+    """Compile `scene` with `options` and put it on every device of `devices` (a
+    sequence of jax devices; default: jax's first), whose mesh shards the batch."""
     import jax
     import mujoco
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec
     from mujoco import mjx
 
     m, xml = compile_model(scene, options)
@@ -174,11 +175,14 @@ def build_model(scene: Scene, options: MjxOptions, device=None) -> MjxModel:
     root, ball = name2id(J, "root"), name2id(J, "ball_root")
     ball_body = name2id(B, "ball")
     robot = np.array([i for i in range(1, m.nbody) if i not in (ball_body, name2id(B, "striker"))])
-    dev = device if device is not None else jax.devices()[0]
-    mx = mjx.put_model(m, device=dev, impl="jax")
-    dx0 = jax.device_put(mjx.make_data(mx), dev)
+    devices = tuple(devices) if devices is not None else (jax.devices()[0],)
+    mesh = Mesh(np.array(devices), (AXIS,))
+    replicated = NamedSharding(mesh, PartitionSpec())
+    mx = mjx.put_model(m, device=devices[0], impl="jax")
+    dx0 = jax.device_put(mjx.make_data(mx), replicated)
+    mx = jax.device_put(mx, replicated)
     return MjxModel(
-        scene=scene, options=options, model=m, xml=xml, mx=mx, dx0=dx0, device=dev,
+        scene=scene, options=options, model=m, xml=xml, mx=mx, dx0=dx0, mesh=mesh, device=devices[0],
         float_dtype=np.dtype(dx0.qpos.dtype),
         qadr=np.array([m.jnt_qposadr[j] for j in jid]), dadr=np.array([m.jnt_dofadr[j] for j in jid]),
         root_q=int(m.jnt_qposadr[root]), root_d=int(m.jnt_dofadr[root]),

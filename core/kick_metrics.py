@@ -35,6 +35,8 @@ SLIP_TOL = 0.05  # m/s: contact-point slip below this, on the ground: the ball r
 REACH = 1.0  # m from the foot tip: the leg cannot touch the ball again in this kick
 NEAR = 0.06  # m of clearance between ball and leg below which every physics step is sampled
 WINDOW_AFTER = 1.0  # s after the kick step ends that the accumulator keeps sampling
+REST_SPEED = 0.02  # m/s: the ball is at rest below this ...
+REST_TIME = 0.25  # s ... for this long, on the ground (rest_since, rested)
 
 # The kicking leg's collision geoms, from the description (both legs are the same).
 _FOOT, _SHANK = ADULT135.link("r_foot").geoms[0], ADULT135.link("r_shank").geoms[0]
@@ -197,4 +199,31 @@ def summary(xp, s: KickMetrics) -> dict:
         rolling_speed=s.rolling_speed, first_contact_time=s.first_contact_t)
 
 
-__all__ = ["KickMetrics", "Sample", "fine", "foot_ball_gap", "init", "summary", "touching", "update"]
+# --------------------------------------------------------------------------- the rest rule
+# One definition of "the ball is at rest" for the CPU trial (kickbench.kick_trial, once per
+# control tick) and the MJX loop (backends/mjx_loop.py, once per tick, per trial): the ball
+# slower than REST_SPEED with its centre within CONTACT_SLACK of resting on the ground, for
+# REST_TIME in a row. A kick trial ends at the first tick at or after the end of its walk
+# where the ball has rested (ball_rested); its row's ball_at_rest is ball_at_rest.
+def rest_since(xp, since, t, ball_pos, ball_vel, radius):
+    """The time since which the ball has been still, after the observation at time `t`
+    (ball centre `ball_pos`, velocity `ball_vel`): `since` if it was still already, `t` if
+    it has just become still, nan if it is moving or off the ground. `since` is nan when
+    the ball was not still at the previous tick."""
+    still = (xp.sqrt(ball_vel @ ball_vel) < REST_SPEED) & (ball_pos[2] <= radius + CONTACT_SLACK)
+    return xp.where(still, xp.where(xp.isnan(since), t, since), np.nan)
+
+
+def ball_rested(xp, since, t):
+    """The ball has been still (rest_since) for REST_TIME at time `t` (False for nan)."""
+    return t - since >= REST_TIME
+
+
+def ball_at_rest(xp, t, walk_end, since):
+    """A row's ball_at_rest: the trial ran past its walk (`walk_end`) and the ball was still
+    at its last observation (`since` = rest_since then, not nan)."""
+    return (t >= walk_end) & ~xp.isnan(since)
+
+
+__all__ = ["KickMetrics", "REST_SPEED", "REST_TIME", "Sample", "ball_at_rest", "ball_rested", "fine", "foot_ball_gap",
+           "init", "rest_since", "summary", "touching", "update"]

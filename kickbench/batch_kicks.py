@@ -10,8 +10,9 @@ from typing import Iterator
 import numpy as np
 
 from .backends.mjx_backend import BallPlacement
+from .core import kick_metrics as km
 from .core.gait import Plan
-from .kick_trial import PARKED_BALL, REST_SPEED, kick_window_end, metric_columns, planned_foot_speed, setup_kick
+from .kick_trial import PARKED_BALL, kick_window_end, metric_columns, planned_foot_speed, setup_kick
 from .results import NAN, TrialRow
 from .scenario import Scenario
 from .seeds import trial_seed
@@ -25,6 +26,12 @@ def ball_offset(su) -> np.ndarray:
     left = np.array([-fwd[1], fwd[0]])
     xy = fwd * su.x_b * math.cos(su.angle) + left * (su.x_b * math.sin(su.angle) + su.lateral) + su.noise
     return np.array([xy[0], xy[1], 0.0])
+
+
+def walk_end_time(sc: Scenario, su) -> float:
+    """End of the walk after the kick step: from then on the trial ends when its ball
+    rests (kick_trial.run_kick's walk_end)."""
+    return float(su.plan.t0[su.kick_step] + su.step_duration) + sc.kick_gait.walk_after_s
 
 
 def run_kick_cells(backend, sc: Scenario, cells, stamp: dict | None = None, chunk: int | None = None) -> Iterator[TrialRow]:
@@ -44,6 +51,8 @@ def run_kick_cells(backend, sc: Scenario, cells, stamp: dict | None = None, chun
     pad = max(len(su.plan.t0) for su in probe)
     setups = [setup_kick(sc, kicks[c.case], controller, c.placement, s, pad_to=pad) for c, s in zip(cells, seeds)]
     duration = sc.kick_gait.timeout_s
+    walk_end = [walk_end_time(sc, su) for su in setups]
+    per_call = min(chunk, len(cells))  # every call this size (the last one padded): one compiled shape
     stamp = stamp or {}
     for lo in range(0, len(cells), chunk):
         part = range(lo, min(lo + chunk, len(cells)))
@@ -52,10 +61,11 @@ def run_kick_cells(backend, sc: Scenario, cells, stamp: dict | None = None, chun
         place = BallPlacement(time=np.array([float(setups[i].plan.t0[setups[i].kick_step]) for i in part]),
                               side=np.array([setups[i].side for i in part], np.int32),
                               offset=np.stack([ball_offset(setups[i])[:2] for i in part]), yaw=np.zeros(len(part)),
-                              window_end=np.array([kick_window_end(setups[i]) for i in part]))
+                              window_end=np.array([kick_window_end(setups[i]) for i in part]),
+                              rest_after=np.array([walk_end[i] for i in part]))  # the trial ends at rest, as on CPU
         t_wall = time.perf_counter()
         res = backend.simulate_batch(controller, plans, np.asarray(PARKED_BALL), duration, ball_place=place,
-                                     chunk_size=len(part))
+                                     chunk_size=per_call)
         wall = (time.perf_counter() - t_wall) / len(part)
         for j, i in enumerate(part):
             yield _row(sc, backend.name, kicks[cells[i].case], cells[i], seeds[i], setups[i], res, j, wall, stamp,
@@ -70,7 +80,7 @@ def _row(sc, backend_name, kick, cell, seed, su, res, j, wall, stamp, controller
     direction = math.degrees(math.atan2(fwd[0] * disp[1] - fwd[1] * disp[0], fwd @ disp)) if dist > 0.05 else NAN
     sim = float(res.sim_time[j])
     mi = su.mi
-    walk_end = float(su.plan.t0[su.kick_step] + su.step_duration) + sc.kick_gait.walk_after_s
+    walk_end = walk_end_time(sc, su)
     trunk = res.trunk_final[j, :2] - res.trunk_start[j, :2]
     row = TrialRow(
         scenario=sc.name, backend=backend_name, case=kick.name, approach=kick.approach, placement=cell.placement,
@@ -80,7 +90,7 @@ def _row(sc, backend_name, kick, cell, seed, su, res, j, wall, stamp, controller
         real_time_factor=sim / wall if wall > 0 else NAN, walked_s=float(res.fall_time[j]) if res.fell[j] else sim,
         distance_travelled_m=float(np.hypot(*trunk)), ball_x_b_m=su.x_b, ball_lateral_m=su.lateral,
         ball_angle_rad=su.angle, contact=touched, ball_distance_m=dist if touched else 0.0,
-        ball_at_rest=bool(sim >= walk_end and res.ball_final_speed[j] < REST_SPEED),
+        ball_at_rest=bool(km.ball_at_rest(np, sim, walk_end, float(res.ball_rest_since[j]))),
         direction_error_deg=direction, kick_duration_s=su.t_k,
         kick_step_hz=1.0 / su.step_duration, omega_k=mi.omega_k if mi else NAN, alpha_k=mi.alpha_k if mi else NAN,
         theta_k=mi.theta_k if mi else NAN,

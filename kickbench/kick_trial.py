@@ -15,7 +15,6 @@ from .core.kick_plan import derive_max_impulse
 from .core.gait import LEFT, RIGHT, Plan, plan_steps, smoothstep5
 from .core.kinematics import hip_point, leg_fk, quat_to_mat
 from .core.robot import ANKLE_TO_SOLE, FOOT_HEIGHT, FOOT_LENGTH, FOOT_TIP_X, JOINT_NAMES, LEG_JOINTS
-from .core.turf import CONTACT_SLACK
 from .core.xputil import clip
 from .kick_scenario import KickApproach, KickGait, Placements
 from .results import NAN, TrialRow
@@ -23,8 +22,7 @@ from .scenario import Scenario
 from .sim import simulate
 from .trials import controller_for
 
-REST_SPEED = 0.02  # m/s: the ball is at rest below this ...
-REST_TIME = 0.25  # ... for this long, on the ground
+REST_SPEED, REST_TIME = km.REST_SPEED, km.REST_TIME  # the rest rule (kick_metrics.rest_since), as on MJX
 TOUCH_SPEED = 0.05  # m/s: the ball only moves when the robot touches it
 
 
@@ -196,7 +194,7 @@ def run_kick(backend, sc: Scenario, kick: KickApproach, placement: int, trial: i
     tr = KickTrace([], [], [], [], [], [])
     lever = controller.config.hip_height - sc.ball.radius
     fwd = np.array([math.cos(su.heading), math.sin(su.heading), 0.0])
-    state = {"rest_since": None, "touched": False, "placed": False, "metrics": None}
+    state = {"rest_since": NAN, "touched": False, "placed": False, "metrics": None}
     t_place = float(su.plan.t0[su.kick_step])
     legs = _leg(su.side)
 
@@ -245,13 +243,9 @@ def run_kick(backend, sc: Scenario, kick: KickApproach, placement: int, trial: i
         speed = float(np.linalg.norm(obs.ball_vel))
         if speed > TOUCH_SPEED:
             state["touched"] = True
-        on_ground = obs.ball_pos[2] <= sc.ball.radius + CONTACT_SLACK
-        if speed < REST_SPEED and on_ground:
-            state["rest_since"] = t if state["rest_since"] is None else state["rest_since"]
-        else:
-            state["rest_since"] = None
-        resting = state["rest_since"] is not None and t - state["rest_since"] >= REST_TIME
-        return t >= walk_end and resting
+        state["rest_since"] = float(km.rest_since(np, state["rest_since"], t, obs.ball_pos, obs.ball_vel,
+                                                  sc.ball.radius))
+        return t >= walk_end and bool(km.ball_rested(np, state["rest_since"], t))
 
     res = simulate(backend, controller, su.plan, kg.timeout_s, ball_pos=PARKED_BALL, stop_on_fall=False,
                    on_tick=on_tick, fine=fine, on_sample=on_sample)
@@ -268,7 +262,7 @@ def _row(sc, backend_name, kick, placement, trial, seed, su: KickSetup, res, tr:
     summary = km.summary(np, state["metrics"]) if state["metrics"] is not None else None
     touched = bool(state["touched"]) and summary is not None and int(summary["ball_contacts"]) > 0
     direction_err = math.degrees(math.atan2(fwd[0] * disp[1] - fwd[1] * disp[0], fwd[:2] @ disp)) if dist > 0.05 else NAN
-    at_rest = res.sim_time >= walk_end and state["rest_since"] is not None
+    at_rest = km.ball_at_rest(np, res.sim_time, walk_end, state["rest_since"])
     start_base = res.start.base_pos if res.start is not None else np.zeros(3)
     end_base = res.final.base_pos if res.final is not None else start_base
     mi = su.mi
