@@ -126,7 +126,7 @@ class SubCarry(NamedTuple):
 
 
 def physics_step_fn(mm: MjxModel, servo: ServoParams) -> Callable:
-    """(mx, d, q_ref) -> (d_next, ball speed after, ball-robot touch (4,) before, time before)."""
+    """(mx, d, q_ref) -> (d_next, ball speed after, ball-robot touch (4,) of the step's contacts)."""
     import jax.numpy as jnp
     from mujoco import mjx
 
@@ -156,7 +156,6 @@ def physics_step_fn(mm: MjxModel, servo: ServoParams) -> Callable:
                                        t.rolling_deceleration)
         qfrc = jnp.zeros(nv, d.qvel.dtype).at[dadr].set(tau)
         xfrc = jnp.zeros((nbody, 6), d.qvel.dtype).at[bbody].set(jnp.concatenate([f, m]))
-        t_before = d.time
         d = mjx.step(mx, d.replace(qfrc_applied=qfrc, xfrc_applied=xfrc))
         # contacts of this step (computed from the pre-step positions)
         c = d._impl.contact
@@ -165,7 +164,7 @@ def physics_step_fn(mm: MjxModel, servo: ServoParams) -> Callable:
         pen = c.dist < 0.0
         touch = jnp.stack([jnp.any(pen & (other == g)) for g in touch_geoms])
         speed = jnp.sqrt(jnp.sum(d.qvel[bd:bd + 3] ** 2))
-        return d, speed, touch, t_before
+        return d, speed, touch
 
     return step
 
@@ -310,7 +309,7 @@ def make_batch_fn(mm: MjxModel, controller: Controller, servo: ServoParams, n_ti
         fine = km.fine(jnp, out.kick)
 
         def sub(c: SubCarry, k) -> tuple[SubCarry, None]:
-            d, speed, touch_now, _ = phys(mx, c.d, q_ref)
+            d, speed, touch_now = phys(mx, c.d, q_ref)
             t_after = t0 + ((k + 1) * h).astype(fdt)
             sampled = km.update(jnp, c.kick, kick_sample(d, t_after, c.kick.side))
             kick = select(fine | (k == decimation - 1), sampled, c.kick)

@@ -110,10 +110,6 @@ class MjxModel:
     robot_roots: np.ndarray  # their root bodies (body_rootid)
     body_names: tuple[str, ...]  # names of robot_bodies
 
-    @property
-    def timestep(self) -> float:
-        return float(self.model.opt.timestep)
-
     def settings(self) -> dict[str, Any]:
         """Every MJX setting that differs from / matters versus the CPU reference."""
         import mujoco
