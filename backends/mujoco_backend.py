@@ -1,13 +1,15 @@
 """MuJoCo backend: the scene from core.mjcf, torques through qfrc_applied."""
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..core.mjcf import compile_scene
 from ..core.kinematics import quat_to_mat
 from ..core.robot import JOINT_NAMES, STRIKER_PARK, Scene
 from ..core.servo import ServoHold, ServoParams
-from ..core.turf import CONTACT_SLACK, rolling_resistance_floats
+from ..core.turf import AT_REST, CONTACT_SLACK, rolling_resistance_floats
 from .base import Backend, Observation, ResetState
 
 
@@ -83,14 +85,39 @@ class MujocoBackend(Backend):
         self._body_names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, i) for i in robot]
         self._warning_names = {int(getattr(mujoco.mjtWarning, n)): n for n in dir(mujoco.mjtWarning)
                                if n.startswith("mjWARN_")}
+        self._views()
+
+    def _views(self) -> None:
+        """Views of MjData's arrays that the per-step and per-tick code reads and writes (the
+        arrays live as long as self.data; an attribute access or a slice costs a Python
+        call each, at every physics step)."""
+        d, rq, rd, bq, bd = self.data, self._root_q, self._root_d, self._ball_q, self._ball_d
+        self._v_contiguous = isinstance(self._q, slice) and isinstance(self._d, slice)
+        if self._v_contiguous:  # index arrays would give copies
+            self._v_qj, self._v_qdj, self._v_tau = d.qpos[self._q], d.qvel[self._d], d.qfrc_applied[self._d]
+        self._v_base_pos, self._v_base_quat = d.qpos[rq:rq + 3], d.qpos[rq + 3:rq + 7]
+        self._v_base_linvel, self._v_gyro = d.qvel[rd:rd + 3], d.qvel[rd + 3:rd + 6]
+        self._v_ball_pos, self._v_ball_quat = d.qpos[bq:bq + 3], d.qpos[bq + 3:bq + 7]
+        self._v_ball_vel, self._v_ball_w = d.qvel[bd:bd + 3], d.qvel[bd + 3:bd + 6]
+        self._v_ball_qvel = d.qvel[bd:bd + 6]
+        self._v_ball_xfrc = d.xfrc_applied[self._ball_body]
+        self._v_warnings = d.warning.number
+        b, roots = self._robot_bodies, self._robot_roots
+        self._v_bodies = isinstance(b, slice) and isinstance(roots, int)
+        if self._v_bodies:
+            self._v_cvel, self._v_xipos, self._v_root_com = d.cvel[b], d.xipos[b], d.subtree_com[roots]
 
     def fastest_body(self):
         # Linear velocity of each robot body's centre of mass from data.cvel (the spatial
         # velocity at the subtree centre of mass of the body's root), both of the state
         # mj_step last integrated from: one physics step behind, reads only.
-        d, b = self.data, self._robot_bodies
-        cv = d.cvel[b]
-        r = d.xipos[b] - d.subtree_com[self._robot_roots]
+        if self._v_bodies:
+            cv = self._v_cvel
+            r = self._v_xipos - self._v_root_com
+        else:
+            d, b = self.data, self._robot_bodies
+            cv = d.cvel[b]
+            r = d.xipos[b] - d.subtree_com[self._robot_roots]
         w = cv[:, :3]
         v = cv[:, 3:].copy()
         v[:, 0] += w[:, 1] * r[:, 2] - w[:, 2] * r[:, 1]
@@ -103,8 +130,8 @@ class MujocoBackend(Backend):
     def engine_warnings(self):
         # data.warning counts since mj_resetData (reset); after BADQPOS / BADQVEL / BADQACC
         # (a non-finite or huge value) MuJoCo has reset the state and counted it there.
-        counts = self.data.warning.number
-        if not counts.any():
+        counts = self._v_warnings
+        if not any(counts.tolist()):
             return []
         out = []
         for i in np.flatnonzero(counts):
@@ -153,14 +180,12 @@ class MujocoBackend(Backend):
         self._mj.mj_forward(self.model, d)
 
     def joint_state(self):
+        if self._v_contiguous:
+            return self._v_qj.copy(), self._v_qdj.copy()
         return self.data.qpos[self._q].copy(), self.data.qvel[self._d].copy()
 
     def ball_state(self):
-        d = self.data
-        quat = d.qpos[self._ball_q + 3:self._ball_q + 7]
-        w_local = d.qvel[self._ball_d + 3:self._ball_d + 6]
-        return (d.qpos[self._ball_q:self._ball_q + 3].copy(), d.qvel[self._ball_d:self._ball_d + 3].copy(),
-                quat_to_mat(np, quat) @ w_local)
+        return self._v_ball_pos.copy(), self._v_ball_vel.copy(), quat_to_mat(np, self._v_ball_quat) @ self._v_ball_w
 
     def striker_state(self):
         self._require_striker()
@@ -180,28 +205,45 @@ class MujocoBackend(Backend):
         # joint_torque) on views of MuJoCo's arrays, with the turf wrench of
         # core.turf.rolling_resistance_floats read from Python floats: the ball's world
         # angular velocity is its local one turned by its quaternion, written out.
+        #
+        # Per physics step: the servo writes straight into qfrc_applied (ServoHold.torque_into),
+        # and a ball on the ground whose wrench is certainly zero (at rest: rolling_resistance's
+        # AT_REST test, its spin bounded by |w_local|) skips the quaternion and the wrench.
         hold = ServoHold(servo, q_ref, qd_ref, tau_ff)
-        torque = hold.torque
         m, d, mj_step = self.model, self.data, self._mj.mj_step
-        qpos, qvel, qfrc = d.qpos, d.qvel, d.qfrc_applied
-        qs, ds = self._q, self._d
-        bq, bd = self._ball_q, self._ball_d
+        if self._v_contiguous:
+            torque_into, qj, qdj, tau = hold.torque_into, self._v_qj, self._v_qdj, self._v_tau
+        else:  # index arrays: copies, not views
+            torque_into, qj, qdj, tau = None, None, None, None
+            qpos, qvel, qfrc, qs, ds = d.qpos, d.qvel, d.qfrc_applied, self._q, self._d
+        ball_pos, ball_qvel, ball_quat = self._v_ball_pos, self._v_ball_qvel, self._v_ball_quat
         b, decel = self.scene.ball, self.scene.turf.rolling_deceleration
-        touch = b.radius + CONTACT_SLACK
-        xfrc = d.xfrc_applied[self._ball_body]
+        radius, mass, inertia = b.radius, b.mass, b.inertia
+        touch = radius + CONTACT_SLACK
+        spin_rest2 = (0.25 * AT_REST / radius) ** 2  # |w_local|^2 below this: spin speed < AT_REST / 4
+        xfrc = self._v_ball_xfrc
         pushed = bool(xfrc.any())
         for _ in range(n_steps):
-            qfrc[ds] = torque(qpos[qs], qvel[ds])
-            if qpos[bq + 2] <= touch:
-                w, x, y, z = qpos[bq + 3], qpos[bq + 4], qpos[bq + 5], qpos[bq + 6]
-                lx, ly, lz = qvel[bd + 3], qvel[bd + 4], qvel[bd + 5]
-                wx = (1 - 2 * (y * y + z * z)) * lx + 2 * (x * y - w * z) * ly + 2 * (x * z + w * y) * lz
-                wy = 2 * (x * y + w * z) * lx + (1 - 2 * (x * x + z * z)) * ly + 2 * (y * z - w * x) * lz
-                f, t = rolling_resistance_floats((0.0, 0.0, qpos[bq + 2]), (qvel[bd], qvel[bd + 1], 0.0),
-                                                 (wx, wy, 0.0), b.radius, b.mass, b.inertia, decel)
-                xfrc[:3] = f
-                xfrc[3:] = t
-                pushed = True
+            if torque_into is not None:
+                torque_into(qj, qdj, tau)
+            else:
+                qfrc[ds] = hold.torque(qpos[qs], qvel[ds])
+            z_ball = ball_pos[2]
+            if z_ball <= touch:
+                vx, vy, _, lx, ly, lz = ball_qvel.tolist()
+                if math.sqrt(vx * vx + vy * vy) < AT_REST and lx * lx + ly * ly + lz * lz < spin_rest2:
+                    if pushed:  # rolling_resistance_floats' zero wrench
+                        xfrc[:] = 0.0
+                        pushed = False
+                else:
+                    w, x, y, z = ball_quat.tolist()
+                    wx = (1 - 2 * (y * y + z * z)) * lx + 2 * (x * y - w * z) * ly + 2 * (x * z + w * y) * lz
+                    wy = 2 * (x * y + w * z) * lx + (1 - 2 * (x * x + z * z)) * ly + 2 * (y * z - w * x) * lz
+                    f, t = rolling_resistance_floats((0.0, 0.0, z_ball), (vx, vy, 0.0), (wx, wy, 0.0), radius, mass,
+                                                     inertia, decel)
+                    xfrc[:3] = f
+                    xfrc[3:] = t
+                    pushed = True
             elif pushed:
                 xfrc[:] = 0.0
                 pushed = False
@@ -218,13 +260,14 @@ class MujocoBackend(Backend):
 
     def observe(self) -> Observation:
         d = self.data
-        rq, rd = self._root_q, self._root_d
         floor = self._floor
-        pairs = set(zip(d.contact.geom1.tolist(), d.contact.geom2.tolist()))  # the active contacts
+        c = d.contact
+        pairs = set(zip(c.geom1.tolist(), c.geom2.tolist()))  # the active contacts
         contact = np.array([(g, floor) in pairs or (floor, g) in pairs for g in self._feet])
-        bp, bv, bw = self.ball_state()
         q, qd = self.joint_state()
         return Observation(
-            t=float(d.time), joint_q=q, joint_qd=qd, base_pos=d.qpos[rq:rq + 3].copy(),
-            base_quat=d.qpos[rq + 3:rq + 7].copy(), base_linvel=d.qvel[rd:rd + 3].copy(),
-            gyro=d.qvel[rd + 3:rd + 6].copy(), ball_pos=bp, ball_vel=bv, ball_angvel=bw, foot_contact=contact)
+            t=float(d.time), joint_q=q, joint_qd=qd,
+            base_pos=self._v_base_pos.copy(), base_quat=self._v_base_quat.copy(),
+            base_linvel=self._v_base_linvel.copy(), gyro=self._v_gyro.copy(), ball_pos=self._v_ball_pos.copy(),
+            ball_vel=self._v_ball_vel.copy(), ball_angvel=quat_to_mat(np, self._v_ball_quat) @ self._v_ball_w,
+            foot_contact=contact)

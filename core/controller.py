@@ -7,6 +7,7 @@ array namespace `xp`: numpy on CPU engines, jax.numpy (jit, vmap) on MJX.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -14,11 +15,13 @@ import numpy as np
 
 from . import kicks
 from .gait import GaitConfig, Plan, foot_poses, preview_gains, preview_update, swing_phase, zmp_reference
-from .kinematics import center_of_mass, hip_point, leg_ik, rot_y, rot_z, standing_ankle
-from .robot import ADULT135, ANKLE_TO_SOLE, FOOT_X_OFFSET, HIP_DROP, JOINT_NAMES, LEG_JOINTS, Robot
+from .kinematics import _leg_ik_np, _rot_z_cs, center_of_mass, hip_point, leg_ik, rot_y, rot_z, standing_ankle
+from .robot import ADULT135, ANKLE_TO_SOLE, FOOT_X_OFFSET, HIP_DROP, JOINT_NAMES, LEG_JOINTS, SHANK, THIGH, Robot
 
 N_JOINTS = len(JOINT_NAMES)
 _LEG = {side: np.array([JOINT_NAMES.index(f"{side[0]}_{j}") for j in LEG_JOINTS]) for side in ("left", "right")}
+_HIP = {side: hip_point(side) for side in ("left", "right")}
+_LEG_LIST = {side: idx.tolist() for side, idx in _LEG.items()}
 _ARMS = {n: JOINT_NAMES.index(n) for n in JOINT_NAMES if not any(k in n for k in ("hip", "knee", "ankle"))}
 
 
@@ -71,6 +74,12 @@ class ControllerConfig:
 
 def _quat_tilt(xp, quat):
     """(roll, pitch) of the trunk from its quaternion, yaw-free."""
+    if xp is np and type(quat) is np.ndarray and quat.shape == (4,) and quat.dtype == np.float64:
+        w, x, y, z = quat.tolist()  # Python floats: the same operations (sqrt is correctly rounded)
+        g0 = 2.0 * (x * z - w * y)
+        g1 = 2.0 * (y * z + w * x)
+        g2 = 1.0 - 2.0 * (x * x + y * y)
+        return np.arctan2(g1, g2), np.arctan2(-g0, math.sqrt(g1 * g1 + g2 * g2))
     w, x, y, z = quat[0], quat[1], quat[2], quat[3]
     g0 = 2.0 * (x * z - w * y)
     g1 = 2.0 * (y * z + w * x)
@@ -86,6 +95,8 @@ class Controller:
     com_offset: np.ndarray = field(init=False, repr=False)  # CoM minus trunk origin, trunk frame
     z_c: float = field(init=False)
     arm_q: np.ndarray = field(init=False, repr=False)
+    _grid: np.ndarray = field(init=False, repr=False, compare=False)  # dt * arange(horizon + 1), the preview times
+    _fast_scatter: bool = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
         cfg = self.config
@@ -99,6 +110,10 @@ class Controller:
         for name, v in cfg.arm_pose:
             arm[JOINT_NAMES.index(name)] = v
         object.__setattr__(self, "arm_q", arm)
+        object.__setattr__(self, "_grid", cfg.dt * np.arange(0, self.gains.Gd.shape[0] + 1))
+        # step()'s numpy path adds the leg angles into arm_q by index instead of the 0/1 matrix
+        # product of _scatter: the same bits for finite angles unless arm_q holds a -0.0.
+        object.__setattr__(self, "_fast_scatter", not bool(np.any((arm == 0.0) & np.signbit(arm))))
 
     # -- constants ---------------------------------------------------------
     def standing_pose(self) -> np.ndarray:
@@ -129,6 +144,8 @@ class Controller:
 
     def step(self, xp, plan: Plan, state: CtrlState, obs: Obs):
         """One control tick: returns (next state, joint targets (N_JOINTS,), info)."""
+        if xp is np:
+            return self._step_np(plan, state, obs)
         cfg = self.config
         g = self.gains
         dt = cfg.dt
@@ -187,8 +204,101 @@ class Controller:
         return state, q, info
 
 
+    def _step_np(self, plan: Plan, state: CtrlState, obs: Obs):
+        """`step` for xp = numpy: the same floating-point operations in the same order, on
+        Python floats where the generic code works on numpy scalars, with numpy's
+        transcendental functions and the same `@` products (tests/test_cpu_loop.py checks it
+        against the generic code, bit for bit)."""
+        cfg = self.config
+        g = self.gains
+        dt = cfg.dt
+        t = state.t
+        z_all = zmp_reference(np, plan, t + self._grid)
+        z_now, z_fut = z_all[0], z_all[1:]
+        cx, ex, px = preview_update(np, g, state.com[0], state.esum[0], z_now[0], z_fut[:, 0])
+        cy, ey, py = preview_update(np, g, state.com[1], state.esum[1], z_now[1], z_fut[:, 1])
+        t_next = t + dt
+
+        phase = swing_phase(np, plan, t_next)
+        feet = foot_poses(np, plan, t_next, phase)  # (2, 4)
+        fl, fr = feet.tolist()
+        yaw = float(np.arctan2(float(np.sin(fl[3])) + float(np.sin(fr[3])), float(np.cos(fl[3])) + float(np.cos(fr[3]))))
+        r_trunk = rot_z(np, yaw) @ rot_y(np, cfg.lean + 0.0 * yaw)
+        off0, off1, _ = (r_trunk @ self.com_offset).tolist()
+        cx0, cy0 = cx[0].item(), cy[0].item()
+        trunk0, trunk1, trunk2 = cx0 - off0, cy0 - off1, 0.0 * cx0 + cfg.hip_height + HIP_DROP
+        trunk = np.array((trunk0, trunk1, trunk2))
+
+        k, tau, _ = phase
+        dx, dz, dknee = kicks.swing_offset(np, plan.kick_kind[k], plan.kick_param[k], tau)
+        swing = plan.swing[k]
+
+        roll, pitch = _quat_tilt(np, obs.quat)
+        roll, pitch = float(roll), float(pitch)
+        gyro0, gyro1 = float(obs.gyro[0]), float(obs.gyro[1])
+        fb = cfg.feedback
+        e_pitch = pitch - cfg.lean
+        e_roll = roll
+        q = np.asarray(self.arm_q)
+        q_list = self.arm_q.tolist() if self._fast_scatter else None
+        unreachable = np.False_
+        r_trunk_t = r_trunk.T
+        for i, (side, f) in enumerate((("left", fl), ("right", fr))):
+            is_swing = swing == i
+            fyaw = f[3]
+            ddx = float(dx) if is_swing else 0.0
+            ddz = float(dz) if is_swing else 0.0
+            h0, h1 = float(np.cos(fyaw)), float(np.sin(fyaw))
+            h2 = 0.0 * fyaw
+            c0, c1, c2 = f[0] + h0 * ddx, f[1] + h1 * ddx, f[2] + ANKLE_TO_SOLE + ddz
+            ankle_w0, ankle_w1, ankle_w2 = c0 - h0 * FOOT_X_OFFSET, c1 - h1 * FOOT_X_OFFSET, c2 - h2 * FOOT_X_OFFSET
+            r_foot_w = _rot_z_cs(h0, h1)
+            ankle_rel = r_trunk_t @ np.array((ankle_w0 - trunk0, ankle_w1 - trunk1, ankle_w2 - trunk2)) - _HIP[side]
+            r_rel = r_trunk_t @ r_foot_w
+            out = _leg_ik_np(ankle_rel, r_rel, *_LEG_LENGTHS, as_list=True)
+            if out is None:  # the generic code's edge cases
+                ql, ok = leg_ik(np, ankle_rel, r_rel)
+                ql = ql.tolist()
+            else:
+                ql, ok = out
+            unreachable = unreachable | ~ok
+            if is_swing:
+                hip_roll_fb = -fb.swing_level * e_roll
+                hip_pitch_fb = -fb.swing_level * e_pitch
+            else:
+                hip_roll_fb = fb.hip_roll * e_roll + fb.hip_roll_rate * gyro0
+                hip_pitch_fb = fb.hip_pitch * e_pitch + fb.hip_pitch_rate * gyro1
+            fbv = (0.0 * e_pitch, hip_roll_fb, hip_pitch_fb, float(dknee) if is_swing else 0.0,
+                   fb.ankle_pitch * e_pitch + fb.ankle_pitch_rate * gyro1,
+                   fb.ankle_roll * e_roll + fb.ankle_roll_rate * gyro0)
+            ql = [a + b for a, b in zip(ql, fbv)]
+            if q_list is not None and math.isfinite(sum(ql)):  # else the generic product (NaN spreads)
+                # q + _scatter(ql): the 0/1 product is ql at the leg's indices and +-0 elsewhere,
+                # and x + (+-0) is x for the x here (arm_q holds no -0.0)
+                for j, v in zip(_LEG_LIST[side], ql):
+                    q_list[j] = q_list[j] + v
+            else:
+                if q_list is not None:
+                    q, q_list = np.array(q_list), None
+                q = q + _scatter(np, _LEG[side], np.array(ql))
+        if q_list is not None:
+            q = np.array(q_list)
+        state = CtrlState(t=t_next, com=np.array((cx, cy)), esum=np.array((ex, ey)), q_ref=q)
+        info = dict(zmp_ref=z_now, zmp_model=np.array((px, py)), trunk_ref=trunk, feet=feet, kick_offset=(dx, dz),
+                    unreachable=unreachable, step=k)
+        return state, q, info
+
+
+_LEG_LENGTHS = (THIGH, SHANK)
+_SCATTER = {}
+
+
 def _scatter(xp, idx: np.ndarray, values):
     """Vector of N_JOINTS zeros with `values` at the (static) indices `idx`."""
-    m = np.zeros((N_JOINTS, len(idx)))
-    m[idx, np.arange(len(idx))] = 1.0
+    key = tuple(idx.tolist())
+    m = _SCATTER.get(key)
+    if m is None:
+        m = np.zeros((N_JOINTS, len(idx)))
+        m[idx, np.arange(len(idx))] = 1.0
+        _SCATTER[key] = m
     return xp.asarray(m) @ values

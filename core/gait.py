@@ -17,7 +17,7 @@ from typing import NamedTuple, Sequence
 
 import numpy as np
 
-from .xputil import clip
+from .xputil import clip, fclip, fmax
 
 GRAVITY = 9.81
 NO_SWING = -1
@@ -139,16 +139,54 @@ def plan_end_time(plan: Plan) -> float:
 
 
 # --- Per-tick evaluation (xp) ---------------------------------------------------
+# CPU fast paths (`xp is np`, a scalar time): the same floating-point operations on Python
+# floats and ints, results built with one np.array call (see core/kinematics.py).
 def step_index(xp, plan: Plan, t):
+    if xp is np:
+        k = plan.t0.searchsorted(t, side="right") - 1
+        if isinstance(t, float):  # a Python int, as clip's value
+            return min(max(int(k), 0), plan.t0.shape[0] - 1)
+        return clip(xp, k, 0, plan.t0.shape[0] - 1)
     return clip(xp, xp.searchsorted(plan.t0, t, side="right") - 1, 0, plan.t0.shape[0] - 1)
 
 
 def zmp_reference(xp, plan: Plan, ts):
     """ZMP reference (len(ts), 2) at times ts: linear shift during double
     support, then the support foot's centre."""
+    if xp is np:
+        return _zmp_reference_np(plan, ts)
     k = step_index(xp, plan, ts)
     a = clip(xp, (ts - plan.t0[k]) / xp.maximum(plan.ds[k], 1e-6), 0.0, 1.0)
     return plan.zmp_from[k] + (plan.zmp_to[k] - plan.zmp_from[k]) * a[:, None]
+
+
+_ZMP_TABLE: list = [None, None]  # (plan content it was built from, tables)
+
+
+def _zmp_table(plan: Plan):
+    """Per-step arrays (t0, max(ds, 1e-6), zmp_from, zmp_to - zmp_from) of `plan`, the per-step
+    part of zmp_reference, kept while the plan's content is the same (checked by its bytes,
+    so a plan changed in place gets new ones)."""
+    key = (plan.t0.tobytes(), plan.ds.tobytes(), plan.zmp_from.tobytes(), plan.zmp_to.tobytes())
+    if _ZMP_TABLE[0] != key:
+        t0, ds, zf, zt = (np.ascontiguousarray(a, float) for a in (plan.t0, plan.ds, plan.zmp_from, plan.zmp_to))
+        _ZMP_TABLE[1] = (t0, np.maximum(ds, 1e-6), zf, np.ascontiguousarray(zt - zf))
+        _ZMP_TABLE[0] = key
+    return _ZMP_TABLE[1]
+
+
+def _zmp_reference_np(plan: Plan, ts):
+    """zmp_reference on numpy: the same elementwise operations on rows gathered with take."""
+    t0, ds, zf, dz = _zmp_table(plan)
+    k = t0.searchsorted(ts, side="right") - 1
+    k = np.maximum(k, 0)  # clip's upper bound never binds: k <= N - 1
+    a = np.subtract(ts, t0.take(k))
+    np.divide(a, ds.take(k), out=a)
+    np.maximum(a, 0.0, out=a)
+    np.minimum(a, 1.0, out=a)
+    out = dz.take(k, axis=0)
+    np.multiply(out, a[:, None], out=out)
+    return np.add(zf.take(k, axis=0), out, out=out)
 
 
 def smoothstep5(s):
@@ -158,6 +196,10 @@ def smoothstep5(s):
 def swing_phase(xp, plan: Plan, t):
     """(step index k, time since step start, single-support phase in [0, 1])."""
     k = step_index(xp, plan, t)
+    if xp is np and isinstance(t, float):
+        t0, dur, ds = plan.t0[k].item(), plan.dur[k].item(), plan.ds[k].item()
+        tau = t - t0
+        return k, tau, fclip((tau - ds) / fmax(dur - ds, 1e-6), 0.0, 1.0)
     tau = t - plan.t0[k]
     ss = xp.maximum(plan.dur[k] - plan.ds[k], 1e-6)
     return k, tau, clip(xp, (tau - plan.ds[k]) / ss, 0.0, 1.0)
@@ -168,6 +210,8 @@ def foot_poses(xp, plan: Plan, t, phase=None):
     The swing foot moves with a quintic smoothstep and lifts on a raised cosine.
     `phase` is swing_phase(xp, plan, t) when the caller already has it."""
     k, _, s = swing_phase(xp, plan, t) if phase is None else phase
+    if xp is np and isinstance(s, float):
+        return _foot_poses_np(plan, k, s)
     f0, f1 = plan.foot_from[k], plan.foot_to[k]
     h = smoothstep5(s)
     xy_yaw = f0 + (f1 - f0) * h
@@ -176,6 +220,20 @@ def foot_poses(xp, plan: Plan, t, phase=None):
     moving = xp.concatenate([xy_yaw[:, :2], z * xp.ones((2, 1)), xy_yaw[:, 2:]], axis=1)
     still = xp.concatenate([f1[:, :2], xp.zeros((2, 1)), f1[:, 2:]], axis=1)
     return xp.where(is_swing[:, None], moving, still)
+
+
+def _foot_poses_np(plan: Plan, k: int, s: float) -> np.ndarray:
+    (a0, a1), (b0, b1) = plan.foot_from[k].tolist(), plan.foot_to[k].tolist()
+    h = smoothstep5(s)
+    z = plan.lift[k].item() * 0.5 * (1.0 - float(np.cos(2.0 * np.pi * s)))
+    sw = plan.swing[k]
+    rows = []
+    for side, f0, f1 in ((LEFT, a0, b0), (RIGHT, a1, b1)):
+        if sw == side:  # moving: f0 + (f1 - f0) h, lifted by z
+            rows.append((f0[0] + (f1[0] - f0[0]) * h, f0[1] + (f1[1] - f0[1]) * h, z, f0[2] + (f1[2] - f0[2]) * h))
+        else:
+            rows.append((f1[0], f1[1], 0.0, f1[2]))
+    return np.array(rows)
 
 
 # --- Preview control --------------------------------------------------------------

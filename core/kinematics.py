@@ -12,27 +12,68 @@ from __future__ import annotations
 
 import numpy as np
 
+import math
+
 from .robot import ADULT135, ANKLE_TO_SOLE, FOOT_X_OFFSET, HIP_DROP, HIP_Y, SHANK, THIGH, Robot
-from .xputil import clip
+from .xputil import clip, fclip
+
+# CPU fast paths. The functions below are written once for xp = numpy or jax.numpy; where
+# `xp is np` and the arguments are float64 scalars / arrays, a fast path does the same
+# floating-point operations on Python floats (IEEE doubles, the same bits as numpy's float64
+# scalars) and builds the result with one np.array call instead of xp.asarray on a nested
+# list of numpy scalars. Transcendental functions stay numpy's (np.sin, np.arctan2 ...: on
+# this numpy they are SIMD implementations that can differ from the math module's in the last
+# bit) and matrix products stay `@` on arrays of the same layout (the same BLAS call).
+# tests/test_cpu_loop.py checks every fast path against the generic code, bit for bit.
+
+
+def _is_f64(a, shape) -> bool:
+    return type(a) is np.ndarray and a.shape == shape and a.dtype == np.float64
+
+
+def _rot_x_cs(c: float, s: float) -> np.ndarray:
+    z = 0.0 * c
+    return np.array(((1.0, z, z), (z, c, -s), (z, s, c)))
+
+
+def _rot_y_cs(c: float, s: float) -> np.ndarray:
+    z = 0.0 * c
+    return np.array(((c, z, s), (z, 1.0 + z, z), (-s, z, c)))
+
+
+def _rot_z_cs(c: float, s: float) -> np.ndarray:
+    z = 0.0 * c
+    return np.array(((c, -s, z), (s, c, z), (z, z, 1.0 + z)))
 
 
 def rot_x(xp, a):
+    if xp is np and isinstance(a, float):  # Python float or np.float64
+        return _rot_x_cs(float(np.cos(a)), float(np.sin(a)))
     c, s = xp.cos(a), xp.sin(a)
     return xp.asarray([[1.0, 0.0 * c, 0.0 * c], [0.0 * c, c, -s], [0.0 * c, s, c]])
 
 
 def rot_y(xp, a):
+    if xp is np and isinstance(a, float):
+        return _rot_y_cs(float(np.cos(a)), float(np.sin(a)))
     c, s = xp.cos(a), xp.sin(a)
     return xp.asarray([[c, 0.0 * c, s], [0.0 * c, 1.0 + 0.0 * c, 0.0 * c], [-s, 0.0 * c, c]])
 
 
 def rot_z(xp, a):
+    if xp is np and isinstance(a, float):
+        return _rot_z_cs(float(np.cos(a)), float(np.sin(a)))
     c, s = xp.cos(a), xp.sin(a)
     return xp.asarray([[c, -s, 0.0 * c], [s, c, 0.0 * c], [0.0 * c, 0.0 * c, 1.0 + 0.0 * c]])
 
 
 def quat_to_mat(xp, q):
     """Rotation matrix of a unit quaternion (w, x, y, z)."""
+    if xp is np and _is_f64(q, (4,)):
+        w, x, y, z = q.tolist()
+        return np.array(((1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
+                         (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
+                         (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y))))
     w, x, y, z = q[0], q[1], q[2], q[3]
     return xp.asarray([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
                        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
@@ -72,6 +113,10 @@ def leg_ik(xp, ankle, r_foot, thigh: float = THIGH, shank: float = SHANK):
     thigh + shank) is not reachable: the solution is the straight leg pointing
     at it (knee 0) and `reachable` is False, so callers can flag or clip it.
     """
+    if xp is np and _is_f64(ankle, (3,)) and _is_f64(r_foot, (3, 3)):
+        out = _leg_ik_np(ankle, r_foot, thigh, shank)
+        if out is not None:
+            return out
     r = r_foot.T @ (-ankle)  # ankle -> hip, in the foot frame
     c = xp.sqrt(xp.sum(r * r))
     reach = thigh + shank
@@ -90,6 +135,36 @@ def leg_ik(xp, ankle, r_foot, thigh: float = THIGH, shank: float = SHANK):
     hip_pitch = xp.arctan2(-rr[2, 0], rr[2, 2])
     q = xp.asarray([hip_yaw, hip_roll, hip_pitch, knee, ankle_pitch, ankle_roll])
     return q, c <= reach * (1.0 + 1e-9)
+
+
+def _leg_ik_np(ankle, r_foot, thigh, shank, as_list: bool = False):
+    """leg_ik's operations on Python floats (numpy's transcendental functions, the same `@`
+    calls); None where thigh / c would not be a finite float (c zero or NaN), which the
+    generic code then handles. `as_list`: the angles as a list of floats."""
+    r = r_foot.T @ (-ankle)
+    c = math.sqrt(float(np.add.reduce(r * r, None)))  # xp.sum(r * r); sqrt is correctly rounded
+    if not c > 0.0:
+        return None
+    r0, r1, r2 = r.tolist()
+    reach = thigh + shank
+    cos_knee = (c * c - thigh * thigh - shank * shank) / (2.0 * thigh * shank)
+    knee = float(np.arccos(fclip(cos_knee, -1.0, 1.0)))
+    alpha = float(np.arcsin(fclip(thigh / c * float(np.sin(np.pi - knee)), -1.0, 1.0)))
+    ankle_roll = float(np.arctan2(r1, r2))
+    ankle_roll = ankle_roll - np.pi if ankle_roll > np.pi / 2 else (
+        ankle_roll + np.pi if ankle_roll < -np.pi / 2 else ankle_roll)
+    sign_z = 1.0 if r2 >= 0 else -1.0
+    ankle_pitch = -float(np.arctan2(r0, sign_z * math.sqrt(r1 * r1 + r2 * r2))) - alpha
+    a = -ankle_roll
+    b = -ankle_pitch - knee
+    rr = r_foot @ _rot_x_cs(float(np.cos(a)), float(np.sin(a))) @ _rot_y_cs(float(np.cos(b)), float(np.sin(b)))
+    (_, rr01, _), (_, rr11, _), (rr20, rr21, rr22) = rr.tolist()
+    hip_yaw = float(np.arctan2(-rr01, rr11))
+    cz, sz = float(np.cos(hip_yaw)), float(np.sin(hip_yaw))
+    hip_roll = float(np.arctan2(rr21, -rr01 * sz + rr11 * cz))
+    hip_pitch = float(np.arctan2(-rr20, rr22))
+    q = [hip_yaw, hip_roll, hip_pitch, knee, ankle_pitch, ankle_roll]
+    return (q if as_list else np.array(q)), np.bool_(c <= reach * (1.0 + 1e-9))
 
 
 def sole_from_ankle(xp, ankle, r_foot):

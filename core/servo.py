@@ -218,7 +218,9 @@ class ServoHold:
             ff = np.asarray(tau_ff, float)
             target = target + (ff if c.A is None else c.ff_map @ ff)
         self.target = target
-        self._v, self._b = np.empty(len(c.kp)), np.empty(len(c.kp))
+        n = len(c.kp)
+        self._v, self._b, self._u = np.empty(n), np.empty(n), np.empty(n)
+        self._th, self._thd = (None, None) if c.A is None else (np.empty(n), np.empty(n))
 
     def torque(self, q, qd) -> np.ndarray:
         """Joint torques at the measured joint state (q, qd); a new array."""
@@ -236,6 +238,29 @@ class ServoHold:
         np.maximum(v, self.lo, out=v)
         np.minimum(v, self.hi, out=v)
         return v.copy() if self.A is None else self.AT @ v
+
+    def torque_into(self, q, qd, out) -> None:
+        """`torque(q, qd)` written into `out` (an engine's joint-torque array): the same
+        operations, every intermediate in a buffer of this hold."""
+        if self.A is None:
+            th, thd = q, qd
+        else:
+            th, thd = np.matmul(self.A, q, out=self._th), np.matmul(self.A, qd, out=self._thd)
+        v, b, u = self._v, self._b, self._u
+        np.multiply(self.kb, thd, out=b)
+        np.multiply(self.kp, th, out=u)
+        np.subtract(self.target, u, out=v)
+        np.multiply(self.kd_eff, thd, out=u)
+        np.subtract(v, u, out=v)  # v = u + b
+        np.maximum(v, self.lo, out=v)
+        np.minimum(v, self.hi, out=v)
+        np.subtract(v, b, out=v)
+        np.maximum(v, self.lo, out=v)
+        if self.A is None:
+            np.minimum(v, self.hi, out=out)
+        else:
+            np.minimum(v, self.hi, out=v)
+            np.matmul(self.AT, v, out=out)
 
 
 def hip_swing_torque(robot: Robot, omega, side: str = "right", servo: ServoParams | None = None):

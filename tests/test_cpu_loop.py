@@ -1,0 +1,153 @@
+"""The CPU closed loop's numpy fast paths (`xp is np`) against the generic xp code, bit for bit.
+
+The generic code runs on numpy under another name (`GENERIC`), which takes no fast path;
+every output is compared by its bytes (sign of zero and NaN included)."""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from kickbench import kick_trial
+from kickbench.core import gait, kick_metrics as km, kinematics as kin
+from kickbench.core.controller import Controller, Obs
+from kickbench.core.gait import plan_steps
+from kickbench.scenario import load
+from kickbench.trials import controller_for
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+class _Generic:
+    """numpy, but not `np`: the xp-generic branch of every function."""
+
+    def __getattr__(self, name):
+        return getattr(np, name)
+
+
+GENERIC = _Generic()
+
+
+def same(a, b) -> bool:
+    """Equal values, dtypes and bits (bools and ints by value)."""
+    if isinstance(a, dict):
+        return a.keys() == b.keys() and all(same(a[k], b[k]) for k in a)
+    if isinstance(a, tuple) and not hasattr(a, "_fields") or isinstance(a, list):
+        return len(a) == len(b) and all(same(x, y) for x, y in zip(a, b))
+    if hasattr(a, "_fields"):
+        return type(a) is type(b) and all(same(x, y) for x, y in zip(a, b))
+    a, b = np.asarray(a), np.asarray(b)
+    if a.dtype.kind in "biu" or b.dtype.kind in "biu":
+        return a.shape == b.shape and np.array_equal(a, b)
+    return a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes()
+
+
+def _random_obs(rng, n, tilt=0.05):
+    out = []
+    for _ in range(n):
+        q = np.array([1.0, *rng.normal(0.0, tilt, 3)])
+        out.append(Obs(q / np.linalg.norm(q), rng.normal(0.0, 0.3, 3)))
+    return out
+
+
+def _kick_plans():
+    sc = load(ROOT / "scenarios" / "paper_table1.toml")
+    ctrl = controller_for(sc)
+    return ctrl, [kick_trial.setup_kick(sc, k, ctrl, 0, 1000 + i).plan for i, k in enumerate(sc.kicks)]
+
+
+def test_controller_step_fast_path_is_the_generic_code():
+    ctrl, plans = _kick_plans()
+    plans.append(plan_steps(6, (0.2, 0.05, 0.3), ctrl.config.gait))
+    rng = np.random.default_rng(1)
+    for plan in plans:
+        n = int((plan.t0[-1] + 0.5) / ctrl.config.dt)
+        st = ctrl.init_state(np, plan)
+        for o in _random_obs(rng, n):
+            fast = ctrl.step(np, plan, st, o)
+            slow = ctrl.step(GENERIC, plan, st, o)
+            assert same(fast, slow), float(st.t)
+            st = fast[0]
+
+
+def test_controller_step_fast_path_serial_robot_and_lean():
+    from dataclasses import replace
+    ctrl = Controller()
+    ctrl = Controller(replace(ctrl.config, lean=0.05))
+    plan = plan_steps(4, (0.1, 0.0, 0.0), ctrl.config.gait)
+    st = ctrl.init_state(np, plan)
+    for o in _random_obs(np.random.default_rng(2), 300, tilt=0.2):
+        fast = ctrl.step(np, plan, st, o)
+        assert same(fast, ctrl.step(GENERIC, plan, st, o))
+        st = fast[0]
+
+
+def test_zmp_reference_fast_path():
+    _, plans = _kick_plans()
+    rng = np.random.default_rng(3)
+    for plan in plans:
+        for ts in (rng.uniform(-1.0, plan.t0[-1] + 3.0, 200), np.sort(rng.uniform(0.0, 20.0, 161)),
+                   np.array([0.0, -0.0, plan.t0[3], plan.t0[3] + plan.ds[3]])):
+            assert same(gait.zmp_reference(np, plan, ts), gait.zmp_reference(GENERIC, plan, ts))
+    # a plan changed in place gets a new table
+    plan = plans[0]._replace(zmp_to=plans[0].zmp_to.copy())
+    ts = np.linspace(0.0, 10.0, 50)
+    gait.zmp_reference(np, plan, ts)
+    plan.zmp_to[:] += 0.01
+    assert same(gait.zmp_reference(np, plan, ts), gait.zmp_reference(GENERIC, plan, ts))
+
+
+def test_kinematics_fast_paths():
+    rng = np.random.default_rng(4)
+    for _ in range(2000):
+        a = float(rng.normal(0.0, 2.0))
+        for f in (kin.rot_x, kin.rot_y, kin.rot_z):
+            assert same(f(np, a), f(GENERIC, a))
+            assert same(f(np, np.float64(a)), f(GENERIC, np.float64(a)))
+        q = rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        assert same(kin.quat_to_mat(np, q), kin.quat_to_mat(GENERIC, q))
+        leg = rng.normal(0.0, 0.6, 6)
+        ankle, r_foot = kin.leg_fk(np, leg)
+        assert same((ankle, r_foot), kin.leg_fk(GENERIC, leg))
+        target = ankle * rng.uniform(0.5, 1.3)  # some beyond the straight leg
+        assert same(kin.leg_ik(np, target, r_foot), kin.leg_ik(GENERIC, target, r_foot))
+    for ankle in (np.zeros(3), np.array([0.0, 0.0, -0.0]), np.array([np.nan, 0.0, -0.5])):
+        with np.errstate(all="ignore"):
+            assert same(kin.leg_ik(np, ankle, np.eye(3)), kin.leg_ik(GENERIC, ankle, np.eye(3)))
+
+
+def test_scalar_clip_twins():
+    from kickbench.core.xputil import clip, fclip, fmax, fmin
+    vals = [0.0, -0.0, 1.0, -1.0, math.nan, math.inf, -math.inf, 0.5, 1e-300]
+    for a in vals:
+        for b in vals:
+            assert same(fmax(a, b), np.maximum(a, b)) and same(fmin(a, b), np.minimum(a, b))
+        for lo in (0.0, -0.0, -1.0, -math.inf):
+            for hi in (0.0, -0.0, 1.0, math.inf):
+                assert same(fclip(a, lo, hi), clip(np, a, lo, hi))
+
+
+@pytest.mark.parametrize("side", [0, 1])
+def test_kick_metrics_update_fast_path(side):
+    rng = np.random.default_rng(5 + side)
+    ctrl = Controller()
+    q0 = ctrl.standing_pose()[[0, 1, 2, 3, 4, 5]] if side == 0 else ctrl.standing_pose()[[6, 7, 8, 9, 10, 11]]
+    base = np.array([0.0, 0.0, 0.68])
+    s_fast = s_slow = km.init(np, side, 0.11, 2.0, np.zeros(3))
+    ball = np.array([0.2, 0.1 if side == 0 else -0.1, 0.11])
+    for i in range(600):
+        t = 0.002 * i
+        quat = np.array([1.0, *rng.normal(0.0, 0.02, 3)])
+        quat /= np.linalg.norm(quat)
+        leg = q0 + np.array([0.0, 0.0, -0.8 * math.sin(3.0 * t), 0.3 * math.sin(3.0 * t), 0.0, 0.0])
+        vel = rng.normal(0.0, 1.0, 3) if i % 7 else np.zeros(3)
+        ball = ball + 0.002 * np.abs(vel) * (i > 300)
+        ball[2] = 0.11 + (0.004 if i % 11 else 0.0)
+        x = km.Sample(np.float64(t), base, quat, leg, ball.copy(), vel, rng.normal(0.0, 5.0, 3))
+        s_fast = km.update(np, s_fast, x)
+        s_slow = km.update(GENERIC, s_slow, x)
+        assert same(s_fast, s_slow), i
+    assert same(km.summary(np, s_fast), km.summary(GENERIC, s_slow))
