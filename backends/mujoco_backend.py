@@ -42,6 +42,9 @@ FIDELITY: dict[str, str] = {
 }
 
 
+_NEXT, _PREV = np.array([1, 2, 0]), np.array([2, 0, 1])  # (i + 1) % 3 and (i + 2) % 3
+
+
 class MujocoBackend(Backend):
     name = "mujoco"
     extra = "mujoco"
@@ -118,11 +121,8 @@ class MujocoBackend(Backend):
             d, b = self.data, self._robot_bodies
             cv = d.cvel[b]
             r = d.xipos[b] - d.subtree_com[self._robot_roots]
-        w = cv[:, :3]
-        v = cv[:, 3:].copy()
-        v[:, 0] += w[:, 1] * r[:, 2] - w[:, 2] * r[:, 1]
-        v[:, 1] += w[:, 2] * r[:, 0] - w[:, 0] * r[:, 2]
-        v[:, 2] += w[:, 0] * r[:, 1] - w[:, 1] * r[:, 0]
+        # v + w x r, its three components at once: (w1 r2 - w2 r1, w2 r0 - w0 r2, w0 r1 - w1 r0)
+        v = cv[:, 3:] + (cv.take(_NEXT, axis=1) * r.take(_PREV, axis=1) - cv.take(_PREV, axis=1) * r.take(_NEXT, axis=1))
         s = np.einsum("ij,ij->i", v, v)
         k = int(s.argmax())
         return self._body_names[k], float(np.sqrt(s[k]))

@@ -27,7 +27,7 @@ from .gait import LEFT, RIGHT
 from .kinematics import hip_point, quat_to_mat, rot_x, rot_y, rot_z
 from .robot import ADULT135, ANKLE_TO_SOLE, FOOT_HEIGHT, FOOT_TIP_X, SHANK, THIGH
 from .turf import CONTACT_SLACK
-from .xputil import clip
+from .xputil import clip, fclip, fmax, fmin
 
 TOUCH_TOL = 0.002  # m beyond the ball radius that still counts as touching
 SEPARATION = 0.005  # s out of contact before a new touch counts as a separate contact
@@ -109,6 +109,10 @@ def foot_ball_gap(xp, base_pos, base_quat, leg_q, side, ball_pos):
     centre, r_foot, shank, tip = leg_geoms(xp, base_pos, base_quat, leg_q, side)
     out = xp.maximum(xp.abs((ball_pos - centre) @ r_foot) - FOOT_HALF, 0.0)
     a, ab = shank[0], shank[1] - shank[0]
+    if xp is np:  # the scalar maximum / minimum / clip on numpy scalars without ufunc calls, the same values
+        s = fclip((ball_pos - a) @ ab / (ab @ ab), 0.0, 1.0)
+        d_shank = fmax(_norm(xp, ball_pos - a - s * ab) - SHANK_RADIUS, 0.0)
+        return fmin(_norm(xp, out), d_shank), tip
     s = clip(xp, (ball_pos - a) @ ab / (ab @ ab), 0.0, 1.0)
     d_shank = xp.maximum(_norm(xp, ball_pos - a - s * ab) - SHANK_RADIUS, 0.0)
     return xp.minimum(_norm(xp, out), d_shank), tip
@@ -123,6 +127,8 @@ def touching(xp, base_pos, base_quat, leg_q, side, ball_pos, radius):
 def rolling_velocity(xp, angvel, radius):
     """Horizontal centre velocity at which spin `angvel` rolls without slip on
     the ground: r (omega x z)."""
+    if xp is np and type(angvel) is np.ndarray and angvel.ndim == 1:
+        return np.array((radius * angvel[1], -radius * angvel[0]))
     return xp.stack([radius * angvel[..., 1], -radius * angvel[..., 0]], axis=-1)
 
 
@@ -149,7 +155,7 @@ def update(xp, s: KickMetrics, x: Sample) -> KickMetrics:
     clearance = gap - s.radius
     touch = clearance < TOUCH_TOL
     apart = x.t - s.last_touch_t >= SEPARATION  # out of contact long enough since the last touch
-    tip_speed = _norm(xp, tip - s.prev_tip) / xp.maximum(x.t - s.prev_t, 1e-9)
+    tip_speed = _norm(xp, tip - s.prev_tip) / (fmax if xp is np else xp.maximum)(x.t - s.prev_t, 1e-9)
     new = touch & ~s.touching & apart
     first = new & (s.contacts == 0)
     falling = ~touch & s.touching
@@ -161,6 +167,23 @@ def update(xp, s: KickMetrics, x: Sample) -> KickMetrics:
     first_closed = s.first_closed | ((contacts > 0) & ~touch & apart)
     snap = falling & ~s.first_closed  # the first contact ends here (again, if it resumed within SEPARATION)
     slip_pending = pending & ~rolls
+    if xp is np:  # numpy, active here: each where() evaluated only where its condition holds, else the old value
+        return KickMetrics(
+            side=s.side, radius=s.radius, t_end=s.t_end, clearance=clearance,
+            done=first_closed & ~slip_pending & ~touch & (_norm(xp, x.ball_pos - tip) > REACH),
+            prev_t=x.t, prev_tip=tip, touching=touch,
+            last_touch_t=np.where(touch, x.t, s.last_touch_t) if touch else s.last_touch_t,
+            contacts=contacts, first_contact_t=np.where(first, x.t, s.first_contact_t) if first else s.first_contact_t,
+            foot_speed_at_contact=(np.where(first, tip_speed, s.foot_speed_at_contact) if first
+                                   else s.foot_speed_at_contact),
+            peak_foot_speed=(np.where(s.contacts == 0, np.fmax(s.peak_foot_speed, tip_speed), s.peak_foot_speed)
+                             if s.contacts == 0 else s.peak_foot_speed),
+            first_closed=first_closed, launch_vel=np.where(snap, x.ball_vel, s.launch_vel) if snap else s.launch_vel,
+            launch_angvel=np.where(snap, x.ball_angvel, s.launch_angvel) if snap else s.launch_angvel,
+            slip_pending=slip_pending,
+            rolling_speed=(np.where(rolls, _norm(xp, vh), np.where(touch, np.nan, s.rolling_speed)) if rolls or touch
+                           else s.rolling_speed),
+            rolling_t=np.where(rolls, x.t, np.where(touch, np.nan, s.rolling_t)) if rolls or touch else s.rolling_t)
     nxt = KickMetrics(
         side=s.side, radius=s.radius, t_end=s.t_end, clearance=clearance,
         done=first_closed & ~slip_pending & ~touch & (_norm(xp, x.ball_pos - tip) > REACH),
@@ -172,8 +195,6 @@ def update(xp, s: KickMetrics, x: Sample) -> KickMetrics:
         launch_angvel=xp.where(snap, x.ball_angvel, s.launch_angvel), slip_pending=slip_pending,
         rolling_speed=xp.where(rolls, _norm(xp, vh), xp.where(touch, np.nan, s.rolling_speed)),
         rolling_t=xp.where(rolls, x.t, xp.where(touch, np.nan, s.rolling_t)))
-    if xp is np:  # numpy: active here
-        return nxt
     return KickMetrics(*(xp.where(active, a, b) for a, b in zip(nxt, s)))
 
 

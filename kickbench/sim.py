@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import operator
 import time
 from dataclasses import dataclass, field
 
@@ -30,7 +31,7 @@ class EngineWarning(RuntimeError):
 
 def trunk_tilt(quat: np.ndarray) -> float:
     """Angle between the trunk's z axis and the vertical."""
-    w, x, y, z = quat
+    w, x, y, z = quat.tolist() if type(quat) is np.ndarray else quat  # floats: the same arithmetic
     return math.acos(max(-1.0, min(1.0, 1.0 - 2.0 * (x * x + y * y))))
 
 
@@ -40,6 +41,15 @@ def has_fallen(obs: Observation) -> bool:
 
 _STATE = ("joint_q", "joint_qd", "base_pos", "base_quat", "base_linvel", "gyro", "ball_pos", "ball_vel",
           "ball_angvel")
+_state_fields = operator.attrgetter(*_STATE)
+
+
+def _norm(v) -> float:
+    """float(np.linalg.norm(v)) of a vector: numpy computes sqrt(v.dot(v)) for a contiguous
+    float64 vector, and sqrt is correctly rounded, so math.sqrt gives the same float."""
+    if type(v) is np.ndarray and v.dtype == np.float64 and v.ndim == 1 and v.flags.c_contiguous:
+        return math.sqrt(v.dot(v))
+    return float(np.linalg.norm(v))
 
 
 def check_finite(obs: Observation, fastest_body: tuple[str, float] | None = None,
@@ -49,24 +59,25 @@ def check_finite(obs: Observation, fastest_body: tuple[str, float] | None = None
     speed too, given `ball_radius`), or a robot body faster than BODY_SPEED_MAX
     (`fastest_body`: the backend's (name, speed); the trunk's speed when None)."""
     t = obs.t
-    if not np.isfinite(np.concatenate([np.ravel(getattr(obs, name)) for name in _STATE])).all():
+    if not np.isfinite(np.concatenate(_state_fields(obs), axis=None)).all():
         for name in _STATE:  # name the first non-finite field (only on the failure path)
             if not np.all(np.isfinite(getattr(obs, name))):
                 raise SimulationDiverged(sanity.describe(sanity.NON_FINITE, t, name=name))
-    qd = np.abs(obs.joint_qd)
-    if qd.size and qd.max() > JOINT_SPEED_MAX:
+    # every value is finite here, so the largest |qd| as Python floats is numpy's max
+    if max(map(abs, np.ravel(obs.joint_qd).tolist()), default=0.0) > JOINT_SPEED_MAX:
+        qd = np.abs(obs.joint_qd)
         from .core.robot import JOINT_NAMES
         j = int(np.argmax(qd))
         name = JOINT_NAMES[j] if len(qd) == len(JOINT_NAMES) else f"joint {j}"
         raise SimulationDiverged(sanity.describe(sanity.JOINT_SPEED, t, float(qd[j]), name))
-    ball = float(np.linalg.norm(obs.ball_vel))
+    ball = _norm(obs.ball_vel)
     if ball > BALL_SPEED_MAX:
         raise SimulationDiverged(sanity.describe(sanity.BALL_SPEED, t, ball))
     if ball_radius is not None:
-        spin = float(np.linalg.norm(obs.ball_angvel)) * ball_radius
+        spin = _norm(obs.ball_angvel) * ball_radius
         if spin > BALL_SPEED_MAX:
             raise SimulationDiverged(sanity.describe(sanity.BALL_SPIN, t, spin))
-    name, speed = fastest_body if fastest_body is not None else ("trunk", float(np.linalg.norm(obs.base_linvel)))
+    name, speed = fastest_body if fastest_body is not None else ("trunk", _norm(obs.base_linvel))
     if not math.isfinite(speed) or speed > BODY_SPEED_MAX:
         raise SimulationDiverged(sanity.describe(sanity.BODY_SPEED, t, speed, name))
 

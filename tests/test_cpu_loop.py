@@ -130,6 +130,27 @@ def test_scalar_clip_twins():
                 assert same(fclip(a, lo, hi), clip(np, a, lo, hi))
 
 
+def test_kick_metrics_update_fast_path_on_a_kick(monkeypatch):
+    """Every sample of a real kick trial (contacts, launch, rolling): the numpy path of
+    km.update against the generic code."""
+    from kickbench.backends.registry import get_backend
+    from kickbench.trials import scene_for
+    sc = load(ROOT / "scenarios" / "paper_table1.toml")
+    b = get_backend("mujoco")
+    b.build(scene_for(sc))
+    update, seen = km.update, []
+
+    def both(xp, s, x):
+        fast, slow = update(np, s, x), update(GENERIC, s, x)
+        assert same(fast, slow), float(x.t)
+        seen.append(fast)
+        return fast
+    monkeypatch.setattr(km, "update", both)
+    row = kick_trial.run_kick(b, sc, sc.kicks[0], 0, 0, 2024)
+    assert row.ok and row.ball_contacts >= 1 and np.isfinite(row.rolling_speed_mps), row
+    assert any(bool(m.touching) for m in seen) and any(bool(m.done) for m in seen)
+
+
 @pytest.mark.parametrize("side", [0, 1])
 def test_kick_metrics_update_fast_path(side):
     rng = np.random.default_rng(5 + side)

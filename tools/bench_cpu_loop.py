@@ -197,22 +197,23 @@ def replay(b, reset_state, rec: _Recorder) -> float:
     qfrc, xfrc = d.qfrc_applied, d.xfrc_applied
     places = list(rec.places)
     step = mujoco.mj_step
-    wall = 0.0
+    wall = cpu = 0.0
     start = 0
     for stop, pos, vel in places + [(rec.steps, None, None)]:
         Q, X = rec.qfrc[start:stop], rec.xfrc[start:stop]
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for i in range(stop - start):
             qfrc[:] = Q[i]
             xfrc[:] = X[i]
             step(m, d)
         wall += time.perf_counter() - t0
+        cpu += time.process_time() - c0
         if pos is not None:
             b.place_ball(pos, vel)
         start = stop
     if not (np.array_equal(d.qpos, rec.final[0]) and np.array_equal(d.qvel, rec.final[1])):
         raise AssertionError("replay diverged from the recorded trial")
-    return wall
+    return wall, cpu
 
 
 def bench(repeats: int, cases: list[str] | None) -> list[dict]:
@@ -235,15 +236,18 @@ def bench(repeats: int, cases: list[str] | None) -> list[dict]:
         recs[k.name] = rec
     out = []
     for k in kicks:
-        loop, whole, raw, inside, sim = [], [], [], [], 0.0
+        loop, whole, raw, inside, cpu_trial, cpu_raw, sim = [], [], [], [], [], [], 0.0
         n = recs[k.name].steps
         for _ in range(repeats):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             row = run_kick(b, sc, k, 0, 0, seeds[k.name], controller=ctrl)
             whole.append(time.perf_counter() - t0)
+            cpu_trial.append(time.process_time() - c0)
             loop.append(row.wall_time_s)
             sim = row.sim_time_s
-            raw.append(replay(b, resets[k.name], recs[k.name]))
+            w, c = replay(b, resets[k.name], recs[k.name])
+            raw.append(w)
+            cpu_raw.append(c)
             timed = b._mj = _TimedMujoco(b._mj)
             try:
                 run_kick(b, sc, k, 0, 0, seeds[k.name], controller=ctrl)
@@ -251,11 +255,13 @@ def bench(repeats: int, cases: list[str] | None) -> list[dict]:
                 b._mj = timed._mj
             assert timed.steps == n, (timed.steps, n)
             inside.append(timed.seconds)
-        loop_s, whole_s, raw_s, in_s = (float(np.median(v)) for v in (loop, whole, raw, inside))
+        loop_s, whole_s, raw_s, in_s, ct_s, cr_s = (float(np.median(v)) for v in
+                                                   (loop, whole, raw, inside, cpu_trial, cpu_raw))
         out.append(dict(case=k.name, steps=n, sim_time_s=sim, loop_steps_per_s=n / loop_s,
                         trial_steps_per_s=n / whole_s, raw_replay_steps_per_s=n / raw_s,
                         raw_share_steps_per_s=n / in_s, ratio_replay=raw_s / loop_s, ratio_share=in_s / loop_s,
-                        ratio_replay_trial=raw_s / whole_s, rtf=sim / loop_s, mujoco=mujoco.__version__))
+                        ratio_replay_trial=raw_s / whole_s, ratio_cpu=cr_s / ct_s, rtf=sim / loop_s,
+                        mujoco=mujoco.__version__))
     return out
 
 
@@ -284,13 +290,14 @@ def main():
     rows = bench(args.repeats, args.case)
     print(f"mujoco {rows[0]['mujoco']}, paper_table1 trial 0 per case, {args.repeats} interleaved repeats (median)")
     print(f"{'case':<24} {'steps':>6} {'raw replay':>11} {'raw share':>10} {'loop':>8} {'trial':>8}"
-          f" {'ratio replay':>12} {'ratio share':>11} {'rtf':>6}")
+          f" {'ratio replay':>12} {'ratio share':>11} {'ratio cpu':>9} {'rtf':>6}")
     for r in rows:
         print(f"{r['case']:<24} {r['steps']:>6} {r['raw_replay_steps_per_s']:>11.0f} {r['raw_share_steps_per_s']:>10.0f}"
               f" {r['loop_steps_per_s']:>8.0f} {r['trial_steps_per_s']:>8.0f} {r['ratio_replay']:>12.3f}"
-              f" {r['ratio_share']:>11.3f} {r['rtf']:>6.2f}")
-    print("(steps/s; ratio = closed-loop steps/s over raw mj_step steps/s; loop = simulate's loop, trial = all of "
-          "run_kick)")
+              f" {r['ratio_share']:>11.3f} {r['ratio_cpu']:>9.3f} {r['rtf']:>6.2f}")
+    print("(steps/s of wall time; ratio = closed-loop steps/s over raw mj_step steps/s; loop = simulate's loop, "
+          "trial = all of run_kick; ratio cpu: replay over whole trial in process CPU time, the measure least "
+          "moved by other load)")
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1))
 
