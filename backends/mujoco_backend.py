@@ -9,7 +9,7 @@ from ..core.mjcf import compile_scene
 from ..core.kinematics import quat_to_mat
 from ..core.robot import JOINT_NAMES, STRIKER_PARK, Scene
 from ..core.servo import ServoHold, ServoParams
-from ..core.turf import AT_REST, CONTACT_SLACK, rolling_resistance_floats
+from ..core.turf import AT_REST, CONTACT_SLACK, rolling_wrench_xy
 from .base import Backend, Observation, ResetState
 
 
@@ -218,7 +218,8 @@ class MujocoBackend(Backend):
             qpos, qvel, qfrc, qs, ds = d.qpos, d.qvel, d.qfrc_applied, self._q, self._d
         ball_pos, ball_qvel, ball_quat = self._v_ball_pos, self._v_ball_qvel, self._v_ball_quat
         b, decel = self.scene.ball, self.scene.turf.rolling_deceleration
-        radius, mass, inertia = b.radius, b.mass, b.inertia
+        radius = b.radius
+        f_gain, t_gain = -b.mass * decel, -b.inertia * decel / radius  # rolling_resistance_floats' gains
         touch = radius + CONTACT_SLACK
         spin_rest2 = (0.25 * AT_REST / radius) ** 2  # |w_local|^2 below this: spin speed < AT_REST / 4
         xfrc = self._v_ball_xfrc
@@ -228,21 +229,23 @@ class MujocoBackend(Backend):
                 torque_into(qj, qdj, tau)
             else:
                 qfrc[ds] = hold.torque(qpos[qs], qvel[ds])
-            z_ball = ball_pos[2]
-            if z_ball <= touch:
+            if ball_pos[2] <= touch:
                 vx, vy, _, lx, ly, lz = ball_qvel.tolist()
-                if math.sqrt(vx * vx + vy * vy) < AT_REST and lx * lx + ly * ly + lz * lz < spin_rest2:
-                    if pushed:  # rolling_resistance_floats' zero wrench
-                        xfrc[:] = 0.0
-                        pushed = False
+                speed = math.sqrt(vx * vx + vy * vy)
+                if speed < AT_REST and lx * lx + ly * ly + lz * lz < spin_rest2:
+                    at_rest = True
                 else:
                     w, x, y, z = ball_quat.tolist()
                     wx = (1 - 2 * (y * y + z * z)) * lx + 2 * (x * y - w * z) * ly + 2 * (x * z + w * y) * lz
                     wy = 2 * (x * y + w * z) * lx + (1 - 2 * (x * x + z * z)) * ly + 2 * (y * z - w * x) * lz
-                    f, t = rolling_resistance_floats((0.0, 0.0, z_ball), (vx, vy, 0.0), (wx, wy, 0.0), radius, mass,
-                                                     inertia, decel)
-                    xfrc[:3] = f
-                    xfrc[3:] = t
+                    at_rest = speed < AT_REST and math.sqrt(wx * wx + wy * wy) * radius < AT_REST
+                if at_rest:  # rolling_resistance_floats' zero wrench
+                    if pushed:
+                        xfrc[:] = 0.0
+                        pushed = False
+                else:
+                    fx, fy, tx, ty = rolling_wrench_xy(speed, vx, vy, wx, wy, radius, f_gain, t_gain)
+                    xfrc[:] = (fx, fy, 0.0, tx, ty, 0.0)
                     pushed = True
             elif pushed:
                 xfrc[:] = 0.0

@@ -14,7 +14,8 @@ from typing import NamedTuple
 import numpy as np
 
 from . import kicks
-from .gait import GaitConfig, Plan, foot_poses, preview_gains, preview_update, swing_phase, zmp_reference
+from .gait import (GaitConfig, Plan, _foot_rows_np, foot_poses, preview_gains, preview_update, swing_phase,
+                   zmp_reference)
 from .kinematics import _leg_ik_np, _rot_z_cs, center_of_mass, hip_point, leg_ik, rot_y, rot_z, standing_ankle
 from .robot import ADULT135, ANKLE_TO_SOLE, FOOT_X_OFFSET, HIP_DROP, JOINT_NAMES, LEG_JOINTS, SHANK, THIGH, Robot
 
@@ -220,16 +221,23 @@ class Controller:
         t_next = t + dt
 
         phase = swing_phase(np, plan, t_next)
-        feet = foot_poses(np, plan, t_next, phase)  # (2, 4)
-        fl, fr = feet.tolist()
-        yaw = float(np.arctan2(float(np.sin(fl[3])) + float(np.sin(fr[3])), float(np.cos(fl[3])) + float(np.cos(fr[3]))))
+        k, tau, s = phase
+        if isinstance(s, float):
+            fl, fr = _foot_rows_np(plan, k, s)
+            feet = np.array((fl, fr))  # foot_poses (2, 4)
+        else:
+            feet = foot_poses(np, plan, t_next, phase)
+            fl, fr = feet.tolist()
+        # the feet's heading cos / sin, used again by each leg below (the same np.cos / np.sin of the same yaw)
+        cos_l, sin_l, cos_r, sin_r = (float(np.cos(fl[3])), float(np.sin(fl[3])), float(np.cos(fr[3])),
+                                      float(np.sin(fr[3])))
+        yaw = float(np.arctan2(sin_l + sin_r, cos_l + cos_r))
         r_trunk = rot_z(np, yaw) @ rot_y(np, cfg.lean + 0.0 * yaw)
         off0, off1, _ = (r_trunk @ self.com_offset).tolist()
         cx0, cy0 = cx[0].item(), cy[0].item()
         trunk0, trunk1, trunk2 = cx0 - off0, cy0 - off1, 0.0 * cx0 + cfg.hip_height + HIP_DROP
         trunk = np.array((trunk0, trunk1, trunk2))
 
-        k, tau, _ = phase
         dx, dz, dknee = kicks.swing_offset(np, plan.kick_kind[k], plan.kick_param[k], tau)
         swing = plan.swing[k]
 
@@ -243,12 +251,11 @@ class Controller:
         q_list = self.arm_q.tolist() if self._fast_scatter else None
         unreachable = np.False_
         r_trunk_t = r_trunk.T
-        for i, (side, f) in enumerate((("left", fl), ("right", fr))):
+        for i, (side, f, h0, h1) in enumerate((("left", fl, cos_l, sin_l), ("right", fr, cos_r, sin_r))):
             is_swing = swing == i
             fyaw = f[3]
             ddx = float(dx) if is_swing else 0.0
             ddz = float(dz) if is_swing else 0.0
-            h0, h1 = float(np.cos(fyaw)), float(np.sin(fyaw))
             h2 = 0.0 * fyaw
             c0, c1, c2 = f[0] + h0 * ddx, f[1] + h1 * ddx, f[2] + ANKLE_TO_SOLE + ddz
             ankle_w0, ankle_w1, ankle_w2 = c0 - h0 * FOOT_X_OFFSET, c1 - h1 * FOOT_X_OFFSET, c2 - h2 * FOOT_X_OFFSET

@@ -223,6 +223,11 @@ def foot_poses(xp, plan: Plan, t, phase=None):
 
 
 def _foot_poses_np(plan: Plan, k: int, s: float) -> np.ndarray:
+    return np.array(_foot_rows_np(plan, k, s))
+
+
+def _foot_rows_np(plan: Plan, k: int, s: float) -> list:
+    """foot_poses' two rows as tuples of Python floats (the same operations)."""
     (a0, a1), (b0, b1) = plan.foot_from[k].tolist(), plan.foot_to[k].tolist()
     h = smoothstep5(s)
     z = plan.lift[k].item() * 0.5 * (1.0 - float(np.cos(2.0 * np.pi * s)))
@@ -233,7 +238,7 @@ def _foot_poses_np(plan: Plan, k: int, s: float) -> np.ndarray:
             rows.append((f0[0] + (f1[0] - f0[0]) * h, f0[1] + (f1[1] - f0[1]) * h, z, f0[2] + (f1[2] - f0[2]) * h))
         else:
             rows.append((f1[0], f1[1], 0.0, f1[2]))
-    return np.array(rows)
+    return rows
 
 
 # --- Preview control --------------------------------------------------------------

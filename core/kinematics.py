@@ -94,9 +94,28 @@ def standing_ankle(side: str, hip_height: float, foot_y: float) -> np.ndarray:
         np.array([0.0, hip_point(side)[1], 0.0])
 
 
+_DOWN: dict[float, np.ndarray] = {}
+
+
+def _down(length: float) -> np.ndarray:
+    """np.asarray([0.0, 0.0, -length]), one array per length (read-only)."""
+    v = _DOWN.get(length)
+    if v is None:
+        v = _DOWN[length] = np.array([0.0, 0.0, -length])
+        v.flags.writeable = False
+    return v
+
+
 def leg_fk(xp, q, thigh: float = THIGH, shank: float = SHANK):
     """Ankle point position and foot rotation relative to the hip point
     (trunk-aligned axes) for leg joint angles q (6,)."""
+    if xp is np and _is_f64(q, (6,)):  # angles as Python floats, the constant vectors once
+        c = [(float(np.cos(a)), float(np.sin(a))) for a in q.tolist()]
+        r_hip = _rot_z_cs(*c[0]) @ _rot_x_cs(*c[1]) @ _rot_y_cs(*c[2])
+        knee = r_hip @ _down(thigh)
+        r_shank = r_hip @ _rot_y_cs(*c[3])
+        ankle = knee + r_shank @ _down(shank)
+        return ankle, r_shank @ _rot_y_cs(*c[4]) @ _rot_x_cs(*c[5])
     r_hip = rot_z(xp, q[0]) @ rot_x(xp, q[1]) @ rot_y(xp, q[2])
     knee = r_hip @ xp.asarray([0.0, 0.0, -thigh])
     r_shank = r_hip @ rot_y(xp, q[3])

@@ -48,15 +48,24 @@ def rolling_resistance_floats(pos, vel, angvel, radius, mass, inertia, decel):
     speed = math.sqrt(vx * vx + vy * vy)
     if speed < AT_REST and math.sqrt(wx * wx + wy * wy) * radius < AT_REST:
         return (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+    fx, fy, tx, ty = rolling_wrench_xy(speed, vx, vy, wx, wy, radius, -mass * decel, -inertia * decel / radius)
+    return (fx, fy, 0.0), (tx, ty, 0.0)
+
+
+def rolling_wrench_xy(speed, vx, vy, wx, wy, radius, f_gain, t_gain):
+    """The x and y force and torque of `rolling_resistance_floats` for a ball on the ground
+    and not at rest, from its speed sqrt(vx^2 + vy^2), horizontal velocity and spin:
+    f_gain = -mass decel, t_gain = -inertia decel / radius (the formula's own first
+    products, so a caller may compute them once)."""
     fade = min(max(speed / SPEED_EPS, 0.0), 1.0)
     s = max(speed, 1e-9)
     dx, dy = vx / s, vy / s
-    f = -mass * decel * fade
+    f = f_gain * fade
     ax, ay = -dy, dx  # rolling axis z x d
     spin = wx * ax + wy * ay
     spin_fade = min(max(abs(spin) * radius / SPEED_EPS, 0.0), 1.0)
-    t = -inertia * decel / radius * spin_fade * math.copysign(1.0, spin) if spin != 0.0 else 0.0
-    return (f * dx, f * dy, 0.0), (t * ax, t * ay, 0.0)
+    t = t_gain * spin_fade * math.copysign(1.0, spin) if spin != 0.0 else 0.0
+    return f * dx, f * dy, t * ax, t * ay
 
 
 def rolling_distance(speed: float, decel: float) -> float:
