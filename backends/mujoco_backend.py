@@ -185,7 +185,7 @@ class MujocoBackend(Backend):
         return self.data.qpos[self._q].copy(), self.data.qvel[self._d].copy()
 
     def ball_state(self):
-        return self._v_ball_pos.copy(), self._v_ball_vel.copy(), quat_to_mat(np, self._v_ball_quat) @ self._v_ball_w
+        return self._v_ball_pos.copy(), self._v_ball_vel.copy(), quat_to_mat(np, self._v_ball_quat).dot(self._v_ball_w)
 
     def striker_state(self):
         self._require_striker()
@@ -272,5 +272,5 @@ class MujocoBackend(Backend):
             t=float(d.time), joint_q=q, joint_qd=qd,
             base_pos=self._v_base_pos.copy(), base_quat=self._v_base_quat.copy(),
             base_linvel=self._v_base_linvel.copy(), gyro=self._v_gyro.copy(), ball_pos=self._v_ball_pos.copy(),
-            ball_vel=self._v_ball_vel.copy(), ball_angvel=quat_to_mat(np, self._v_ball_quat) @ self._v_ball_w,
+            ball_vel=self._v_ball_vel.copy(), ball_angvel=quat_to_mat(np, self._v_ball_quat).dot(self._v_ball_w),
             foot_contact=contact)

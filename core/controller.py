@@ -208,7 +208,7 @@ class Controller:
     def _step_np(self, plan: Plan, state: CtrlState, obs: Obs):
         """`step` for xp = numpy: the same floating-point operations in the same order, on
         Python floats where the generic code works on numpy scalars, with numpy's
-        transcendental functions and the same `@` products (tests/test_cpu_loop.py checks it
+        transcendental functions and the same products (tests/test_cpu_loop.py checks it
         against the generic code, bit for bit)."""
         cfg = self.config
         g = self.gains
@@ -232,8 +232,8 @@ class Controller:
         cos_l, sin_l, cos_r, sin_r = (float(np.cos(fl[3])), float(np.sin(fl[3])), float(np.cos(fr[3])),
                                       float(np.sin(fr[3])))
         yaw = float(np.arctan2(sin_l + sin_r, cos_l + cos_r))
-        r_trunk = rot_z(np, yaw) @ rot_y(np, cfg.lean + 0.0 * yaw)
-        off0, off1, _ = (r_trunk @ self.com_offset).tolist()
+        r_trunk = rot_z(np, yaw).dot(rot_y(np, cfg.lean + 0.0 * yaw))  # a.dot(b): a @ b (core/kinematics.py)
+        off0, off1, _ = r_trunk.dot(self.com_offset).tolist()
         cx0, cy0 = cx[0].item(), cy[0].item()
         trunk0, trunk1, trunk2 = cx0 - off0, cy0 - off1, 0.0 * cx0 + cfg.hip_height + HIP_DROP
         trunk = np.array((trunk0, trunk1, trunk2))
@@ -260,8 +260,8 @@ class Controller:
             c0, c1, c2 = f[0] + h0 * ddx, f[1] + h1 * ddx, f[2] + ANKLE_TO_SOLE + ddz
             ankle_w0, ankle_w1, ankle_w2 = c0 - h0 * FOOT_X_OFFSET, c1 - h1 * FOOT_X_OFFSET, c2 - h2 * FOOT_X_OFFSET
             r_foot_w = _rot_z_cs(h0, h1)
-            ankle_rel = r_trunk_t @ np.array((ankle_w0 - trunk0, ankle_w1 - trunk1, ankle_w2 - trunk2)) - _HIP[side]
-            r_rel = r_trunk_t @ r_foot_w
+            ankle_rel = r_trunk_t.dot(np.array((ankle_w0 - trunk0, ankle_w1 - trunk1, ankle_w2 - trunk2))) - _HIP[side]
+            r_rel = r_trunk_t.dot(r_foot_w)
             out = _leg_ik_np(ankle_rel, r_rel, *_LEG_LENGTHS, as_list=True)
             if out is None:  # the generic code's edge cases
                 ql, ok = leg_ik(np, ankle_rel, r_rel)

@@ -284,6 +284,11 @@ def preview_update(xp, gains: PreviewGains, x, esum, z_now, z_future):
     """One preview-control tick for one axis. x: (3,) cart state, esum: integral
     of ZMP error, z_now: reference now, z_future: (H,) reference at t + dt ... t + H dt.
     Returns (x_next, esum_next, zmp_model_now)."""
+    if xp is np:  # a.dot(b): a @ b, the same BLAS call for these float64 vectors (core/kinematics.py)
+        p = gains.C.dot(x)
+        esum = esum + (p - z_now)
+        u = -gains.Gi * esum - gains.Gx.dot(x) - gains.Gd.dot(z_future)
+        return gains.A.dot(x) + gains.B * u, esum, p
     p = gains.C @ x
     esum = esum + (p - z_now)
     u = -gains.Gi * esum - gains.Gx @ x - gains.Gd @ z_future

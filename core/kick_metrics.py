@@ -90,6 +90,14 @@ def leg_geoms(xp, base_pos, base_quat, leg_q, side):
     """World foot-box centre and rotation, shank capsule end points and foot-tip
     point of one leg, from the base pose and its joint angles (core.kinematics)."""
     r_base = quat_to_mat(xp, base_quat)
+    if xp is np:  # a.dot(b): a @ b, the same BLAS call on float64 arrays (core/kinematics.py)
+        r_thigh = r_base.dot(rot_z(xp, leg_q[0])).dot(rot_x(xp, leg_q[1])).dot(rot_y(xp, leg_q[2]))
+        r_shank = r_thigh.dot(rot_y(xp, leg_q[3]))
+        r_foot = r_shank.dot(rot_y(xp, leg_q[4])).dot(rot_x(xp, leg_q[5]))
+        knee = base_pos + r_base.dot(HIPS[side]) - THIGH * r_thigh[:, 2]
+        ankle = knee - SHANK * r_shank[:, 2]
+        shank = knee + r_shank.dot(SHANK_ENDS.T).T
+        return ankle + r_foot.dot(FOOT_CENTRE), r_foot, shank, ankle + r_foot.dot(TIP)
     r_thigh = r_base @ rot_z(xp, leg_q[0]) @ rot_x(xp, leg_q[1]) @ rot_y(xp, leg_q[2])
     r_shank = r_thigh @ rot_y(xp, leg_q[3])
     r_foot = r_shank @ rot_y(xp, leg_q[4]) @ rot_x(xp, leg_q[5])
@@ -100,6 +108,8 @@ def leg_geoms(xp, base_pos, base_quat, leg_q, side):
 
 
 def _norm(xp, v):
+    if xp is np and type(v) is np.ndarray:  # v.dot(v): v @ v, the same DOUBLE_dot call
+        return np.sqrt(v.dot(v))
     return xp.sqrt(v @ v)
 
 
@@ -110,7 +120,7 @@ def foot_ball_gap(xp, base_pos, base_quat, leg_q, side, ball_pos):
     out = xp.maximum(xp.abs((ball_pos - centre) @ r_foot) - FOOT_HALF, 0.0)
     a, ab = shank[0], shank[1] - shank[0]
     if xp is np:  # the scalar maximum / minimum / clip on numpy scalars without ufunc calls, the same values
-        s = fclip((ball_pos - a) @ ab / (ab @ ab), 0.0, 1.0)
+        s = fclip((ball_pos - a).dot(ab) / ab.dot(ab), 0.0, 1.0)
         d_shank = fmax(_norm(xp, ball_pos - a - s * ab) - SHANK_RADIUS, 0.0)
         return fmin(_norm(xp, out), d_shank), tip
     s = clip(xp, (ball_pos - a) @ ab / (ab @ ab), 0.0, 1.0)

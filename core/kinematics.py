@@ -23,7 +23,10 @@ from .xputil import clip, fclip
 # scalars) and builds the result with one np.array call instead of xp.asarray on a nested
 # list of numpy scalars. Transcendental functions stay numpy's (np.sin, np.arctan2 ...: on
 # this numpy they are SIMD implementations that can differ from the math module's in the last
-# bit) and matrix products stay `@` on arrays of the same layout (the same BLAS call).
+# bit). Matrix products `a @ b` become `a.dot(b)` on the same arrays: for float64 operands of
+# one or two dimensions numpy's dot and matmul make the same call (DOUBLE_dot for two vectors,
+# cblas dgemv / dgemm with equivalent order and transpose flags otherwise), so the same bits,
+# at a third of matmul's dispatch cost.
 # tests/test_cpu_loop.py checks every fast path against the generic code, bit for bit.
 
 
@@ -111,11 +114,11 @@ def leg_fk(xp, q, thigh: float = THIGH, shank: float = SHANK):
     (trunk-aligned axes) for leg joint angles q (6,)."""
     if xp is np and _is_f64(q, (6,)):  # angles as Python floats, the constant vectors once
         c = [(float(np.cos(a)), float(np.sin(a))) for a in q.tolist()]
-        r_hip = _rot_z_cs(*c[0]) @ _rot_x_cs(*c[1]) @ _rot_y_cs(*c[2])
-        knee = r_hip @ _down(thigh)
-        r_shank = r_hip @ _rot_y_cs(*c[3])
-        ankle = knee + r_shank @ _down(shank)
-        return ankle, r_shank @ _rot_y_cs(*c[4]) @ _rot_x_cs(*c[5])
+        r_hip = _rot_z_cs(*c[0]).dot(_rot_x_cs(*c[1])).dot(_rot_y_cs(*c[2]))
+        knee = r_hip.dot(_down(thigh))
+        r_shank = r_hip.dot(_rot_y_cs(*c[3]))
+        ankle = knee + r_shank.dot(_down(shank))
+        return ankle, r_shank.dot(_rot_y_cs(*c[4])).dot(_rot_x_cs(*c[5]))
     r_hip = rot_z(xp, q[0]) @ rot_x(xp, q[1]) @ rot_y(xp, q[2])
     knee = r_hip @ xp.asarray([0.0, 0.0, -thigh])
     r_shank = r_hip @ rot_y(xp, q[3])
@@ -160,7 +163,7 @@ def _leg_ik_np(ankle, r_foot, thigh, shank, as_list: bool = False):
     """leg_ik's operations on Python floats (numpy's transcendental functions, the same `@`
     calls); None where thigh / c would not be a finite float (c zero or NaN), which the
     generic code then handles. `as_list`: the angles as a list of floats."""
-    r = r_foot.T @ (-ankle)
+    r = r_foot.T.dot(-ankle)
     c = math.sqrt(float(np.add.reduce(r * r, None)))  # xp.sum(r * r); sqrt is correctly rounded
     if not c > 0.0:
         return None
@@ -176,7 +179,7 @@ def _leg_ik_np(ankle, r_foot, thigh, shank, as_list: bool = False):
     ankle_pitch = -float(np.arctan2(r0, sign_z * math.sqrt(r1 * r1 + r2 * r2))) - alpha
     a = -ankle_roll
     b = -ankle_pitch - knee
-    rr = r_foot @ _rot_x_cs(float(np.cos(a)), float(np.sin(a))) @ _rot_y_cs(float(np.cos(b)), float(np.sin(b)))
+    rr = r_foot.dot(_rot_x_cs(float(np.cos(a)), float(np.sin(a)))).dot(_rot_y_cs(float(np.cos(b)), float(np.sin(b))))
     (_, rr01, _), (_, rr11, _), (rr20, rr21, rr22) = rr.tolist()
     hip_yaw = float(np.arctan2(-rr01, rr11))
     cz, sz = float(np.cos(hip_yaw)), float(np.sin(hip_yaw))

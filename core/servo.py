@@ -244,8 +244,8 @@ class ServoHold:
         operations, every intermediate in a buffer of this hold."""
         if self.A is None:
             th, thd = q, qd
-        else:
-            th, thd = np.matmul(self.A, q, out=self._th), np.matmul(self.A, qd, out=self._thd)
+        else:  # A.dot(q): A @ q, the same BLAS call (core/kinematics.py), written into the buffer
+            th, thd = self.A.dot(q, out=self._th), self.A.dot(qd, out=self._thd)
         v, b, u = self._v, self._b, self._u
         np.multiply(self.kb, thd, out=b)
         np.multiply(self.kp, th, out=u)
@@ -260,7 +260,7 @@ class ServoHold:
             np.minimum(v, self.hi, out=out)
         else:
             np.minimum(v, self.hi, out=v)
-            np.matmul(self.AT, v, out=out)
+            self.AT.dot(v, out=out)
 
 
 def hip_swing_torque(robot: Robot, omega, side: str = "right", servo: ServoParams | None = None):

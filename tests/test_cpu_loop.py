@@ -119,6 +119,21 @@ def test_kinematics_fast_paths():
             assert same(kin.leg_ik(np, ankle, np.eye(3)), kin.leg_ik(GENERIC, ankle, np.eye(3)))
 
 
+def test_dot_is_matmul():
+    """The fast paths write a @ b as a.dot(b): the same BLAS call for these float64 shapes and
+    layouts (vector.vector, matrix.vector, vector.matrix, matrix.matrix, transposed views)."""
+    rng = np.random.default_rng(6)
+    for _ in range(3000):
+        A, q = rng.normal(size=(20, 20)), rng.normal(size=20)
+        M, N, v = rng.normal(size=(3, 3)), rng.normal(size=(3, 3)), rng.normal(size=3)
+        E, z, g = rng.normal(size=(2, 3)), rng.normal(size=(161, 2)), rng.normal(size=160)
+        for a, b in ((A, q), (A.T, q), (M, N), (M.T, N), (M, N.T), (M, v), (M.T, v), (v, M), (v, v),
+                     (g, z[1:, 0]), (g, z[1:, 1]), (M, E.T)):
+            assert same(a @ b, a.dot(b))
+        out = np.empty(20)
+        assert same(A @ q, A.dot(q, out=out)) and same(out, A @ q)
+
+
 def test_scalar_clip_twins():
     from kickbench.core.xputil import clip, fclip, fmax, fmin
     vals = [0.0, -0.0, 1.0, -1.0, math.nan, math.inf, -math.inf, 0.5, 1e-300]
