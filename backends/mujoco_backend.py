@@ -223,7 +223,7 @@ class MujocoBackend(Backend):
         touch = radius + CONTACT_SLACK
         spin_rest2 = (0.25 * AT_REST / radius) ** 2  # |w_local|^2 below this: spin speed < AT_REST / 4
         xfrc = self._v_ball_xfrc
-        pushed = bool(xfrc.any())
+        pushed = any(xfrc.tolist())  # xfrc.any(): a nonzero (or NaN) entry
         for _ in range(n_steps):
             if torque_into is not None:
                 torque_into(qj, qdj, tau)

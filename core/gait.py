@@ -164,29 +164,32 @@ _ZMP_TABLE: list = [None, None]  # (plan content it was built from, tables)
 
 
 def _zmp_table(plan: Plan):
-    """Per-step arrays (t0, max(ds, 1e-6), zmp_from, zmp_to - zmp_from) of `plan`, the per-step
-    part of zmp_reference, kept while the plan's content is the same (checked by its bytes,
-    so a plan changed in place gets new ones)."""
+    """zmp_reference's per-step arrays of `plan`: t0 (for searchsorted), and t0, max(ds, 1e-6),
+    zmp_from, zmp_to - zmp_from by row `searchsorted(t0, t, "right")`, i.e. of step
+    clip(that - 1, 0, N - 1) (row 0 repeats step 0), so the step index needs no arithmetic.
+    Kept while the plan's content is the same (checked by its bytes: a plan changed in place
+    gets new ones)."""
     key = (plan.t0.tobytes(), plan.ds.tobytes(), plan.zmp_from.tobytes(), plan.zmp_to.tobytes())
     if _ZMP_TABLE[0] != key:
-        t0, ds, zf, zt = (np.ascontiguousarray(a, float) for a in (plan.t0, plan.ds, plan.zmp_from, plan.zmp_to))
-        _ZMP_TABLE[1] = (t0, np.maximum(ds, 1e-6), zf, np.ascontiguousarray(zt - zf))
+        t0, ds, zf, zt = (np.asarray(a, float) for a in (plan.t0, plan.ds, plan.zmp_from, plan.zmp_to))
+        rows = np.concatenate([[0], np.arange(t0.shape[0])])  # row j: step max(j - 1, 0)
+        _ZMP_TABLE[1] = (np.ascontiguousarray(t0), t0[rows], np.maximum(ds, 1e-6)[rows],
+                         np.ascontiguousarray(zf[rows]), np.ascontiguousarray((zt - zf)[rows]))
         _ZMP_TABLE[0] = key
     return _ZMP_TABLE[1]
 
 
 def _zmp_reference_np(plan: Plan, ts):
     """zmp_reference on numpy: the same elementwise operations on rows gathered with take."""
-    t0, ds, zf, dz = _zmp_table(plan)
-    k = t0.searchsorted(ts, side="right") - 1
-    k = np.maximum(k, 0)  # clip's upper bound never binds: k <= N - 1
-    a = np.subtract(ts, t0.take(k))
-    np.divide(a, ds.take(k), out=a)
+    t0, t0_k, ds_k, zf_k, dz_k = _zmp_table(plan)
+    k = t0.searchsorted(ts, side="right")  # a row of the table (step clip(k - 1, 0, N - 1))
+    a = np.subtract(ts, t0_k.take(k))
+    np.divide(a, ds_k.take(k), out=a)
     np.maximum(a, 0.0, out=a)
     np.minimum(a, 1.0, out=a)
-    out = dz.take(k, axis=0)
+    out = dz_k.take(k, axis=0)
     np.multiply(out, a[:, None], out=out)
-    return np.add(zf.take(k, axis=0), out, out=out)
+    return np.add(zf_k.take(k, axis=0), out, out=out)
 
 
 def smoothstep5(s):

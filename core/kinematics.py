@@ -36,17 +36,17 @@ def _is_f64(a, shape) -> bool:
 
 def _rot_x_cs(c: float, s: float) -> np.ndarray:
     z = 0.0 * c
-    return np.array(((1.0, z, z), (z, c, -s), (z, s, c)))
+    return np.array((1.0, z, z, z, c, -s, z, s, c)).reshape(3, 3)
 
 
 def _rot_y_cs(c: float, s: float) -> np.ndarray:
     z = 0.0 * c
-    return np.array(((c, z, s), (z, 1.0 + z, z), (-s, z, c)))
+    return np.array((c, z, s, z, 1.0 + z, z, -s, z, c)).reshape(3, 3)
 
 
 def _rot_z_cs(c: float, s: float) -> np.ndarray:
     z = 0.0 * c
-    return np.array(((c, -s, z), (s, c, z), (z, z, 1.0 + z)))
+    return np.array((c, -s, z, s, c, z, z, z, 1.0 + z)).reshape(3, 3)
 
 
 def rot_x(xp, a):
@@ -74,9 +74,9 @@ def quat_to_mat(xp, q):
     """Rotation matrix of a unit quaternion (w, x, y, z)."""
     if xp is np and _is_f64(q, (4,)):
         w, x, y, z = q.tolist()
-        return np.array(((1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
-                         (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
-                         (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y))))
+        return np.array((1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+                         2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+                         2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y))).reshape(3, 3)
     w, x, y, z = q[0], q[1], q[2], q[3]
     return xp.asarray([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
                        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
