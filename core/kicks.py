@@ -64,7 +64,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .xputil import clip
+from .xputil import clip, fclip, fmax, fmin
 
 NONE, MAX_IMPULSE, WAVEFORM = 0, 1, 2
 N_PARAM = 16
@@ -187,6 +187,8 @@ class MaxImpulseKick:
 def max_impulse_angle(xp, param, t):
     """Swing angle and rate (theta_l, omega_l) at time t since the kick started,
     from the packed parameters: integrates the constant-acceleration pieces."""
+    if xp is np and isinstance(t, float):  # one time: Python floats, the same operations
+        return _max_impulse_angle_floats(np.asarray(param).tolist(), t)
     durations = [param[1 + i] for i in range(9)]
     a = param[10]
     signs = (-1.0, 1.0, 1.0, 0.0, 0.0, -1.0, -1.0, 0.0, 1.0)
@@ -206,6 +208,42 @@ def max_impulse_angle(xp, param, t):
         omega = omega + acc * d
         start = start + d
     return out_th, out_om
+
+
+_SIGNS = (-1.0, 1.0, 1.0, 0.0, 0.0, -1.0, -1.0, 0.0, 1.0)
+
+
+def _max_impulse_angle_floats(p: list, t: float):
+    """max_impulse_angle for one time on Python floats (the clip as core.xputil.fclip)."""
+    a = p[10]
+    theta = omega = start = out_th = out_om = 0.0 * t
+    for d, s in zip(p[1:10], _SIGNS):
+        acc = s * a
+        dt = fclip(t - start, 0.0, d)
+        if (t >= start) and (t < start + d):
+            out_th = theta + omega * dt + 0.5 * acc * dt * dt
+            out_om = omega + acc * dt
+        theta = theta + omega * d + 0.5 * acc * d * d
+        omega = omega + acc * d
+        start = start + d
+    return out_th, out_om
+
+
+def _bump_float(s: float, c: float, w: float) -> float:
+    u = (s - c) / fmax(w, 1e-6)
+    return 0.5 * (1.0 + float(np.cos(np.pi * u))) if abs(u) < 1.0 else 0.0 * u
+
+
+def _waveform_offset_floats(p: list, tau: float):
+    """waveform_offset for one time on Python floats: the same operations (the branch not
+    taken by a where() is not computed)."""
+    ds, ss, fwd, back, peak, width, lift = p[:7]
+    s = fclip((tau - ds) / fmax(ss, 1e-6), 0.0, 1.0)
+    fall_width = fmax(fmin(width, 1.0 - peak), 1e-6)
+    fb = _bump_float(s, peak, width) if s <= peak else _bump_float(s, peak, fall_width)
+    back_width = fmin(width, fmax(peak - width, 0.0))
+    bb = _bump_float(s, peak - width, back_width) if back_width > 0.0 else 0.0 * s
+    return fwd * fb - back * bb, lift * fb
 
 
 @dataclass(frozen=True)
@@ -228,6 +266,8 @@ def _bump(xp, s, c, w):
 
 
 def waveform_offset(xp, param, tau):
+    if xp is np and isinstance(tau, float):
+        return _waveform_offset_floats(np.asarray(param).tolist(), tau)
     ds, ss, fwd, back, peak, width, lift = (param[i] for i in range(7))
     s = clip(xp, (tau - ds) / xp.maximum(ss, 1e-6), 0.0, 1.0)
     # The forward bump rises over `width`; its fall is shortened where it would outlast the
@@ -248,6 +288,17 @@ def swing_offset(xp, kind, param, tau):
     """(dx, dz, dknee) of the kick step's swing foot at time tau since the step started."""
     if xp is np and int(kind) == NONE:  # numpy only: skip the kick maths on ordinary steps
         return 0.0 * tau, 0.0 * tau, 0.0 * tau
+    if xp is np and isinstance(tau, float):  # one time: only the kind's own offsets (the where()s' values)
+        p = np.asarray(param).tolist()
+        zero = 0.0 * tau
+        if kind == MAX_IMPULSE:
+            theta, _ = _max_impulse_angle_floats(p, tau - p[0])
+            r = p[11]
+            return r * float(np.sin(theta)), r * (1.0 - float(np.cos(theta))), p[12] * theta
+        if kind == WAVEFORM:
+            dx, dz = _waveform_offset_floats(p, tau)
+            return dx, dz, zero
+        return zero, zero, zero
     theta, _ = max_impulse_angle(xp, param, tau - param[0])
     r = param[11]
     mi_dx, mi_dz, mi_knee = r * xp.sin(theta), r * (1.0 - xp.cos(theta)), param[12] * theta

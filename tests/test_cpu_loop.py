@@ -119,6 +119,21 @@ def test_kinematics_fast_paths():
             assert same(kin.leg_ik(np, ankle, np.eye(3)), kin.leg_ik(GENERIC, ankle, np.eye(3)))
 
 
+def test_kick_offsets_fast_path():
+    from kickbench.core import kicks
+    _, plans = _kick_plans()
+    rng = np.random.default_rng(7)
+    for plan in plans:
+        k = int(np.flatnonzero(plan.kick_kind)[0])
+        param, kind = plan.kick_param[k], plan.kick_kind[k]
+        for tau in np.concatenate([rng.uniform(-0.2, plan.dur[k] + 0.2, 400), [0.0, -0.0, plan.ds[k]]]):
+            tau = np.float64(tau)
+            assert same(kicks.swing_offset(np, kind, param, tau), kicks.swing_offset(GENERIC, kind, param, tau))
+            assert same(kicks.max_impulse_angle(np, param, tau - param[0]),
+                        kicks.max_impulse_angle(GENERIC, param, tau - param[0]))
+            assert same(kicks.waveform_offset(np, param, float(tau)), kicks.waveform_offset(GENERIC, param, float(tau)))
+
+
 def test_dot_is_matmul():
     """The fast paths write a @ b as a.dot(b): the same BLAS call for these float64 shapes and
     layouts (vector.vector, matrix.vector, vector.matrix, matrix.matrix, transposed views)."""
