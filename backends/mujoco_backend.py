@@ -122,7 +122,8 @@ class MujocoBackend(Backend):
             cv = d.cvel[b]
             r = d.xipos[b] - d.subtree_com[self._robot_roots]
         # v + w x r, its three components at once: (w1 r2 - w2 r1, w2 r0 - w0 r2, w0 r1 - w1 r0)
-        v = cv[:, 3:] + (cv.take(_NEXT, axis=1) * r.take(_PREV, axis=1) - cv.take(_PREV, axis=1) * r.take(_NEXT, axis=1))
+        v = cv[:, 3:] + (cv.take(_NEXT, axis=1) * r.take(_PREV, axis=1)
+                         - cv.take(_PREV, axis=1) * r.take(_NEXT, axis=1))
         s = np.einsum("ij,ij->i", v, v)
         k = int(s.argmax())
         return self._body_names[k], float(np.sqrt(s[k]))
@@ -212,9 +213,9 @@ class MujocoBackend(Backend):
         hold = ServoHold(servo, q_ref, qd_ref, tau_ff)
         m, d, mj_step = self.model, self.data, self._mj.mj_step
         if self._v_contiguous:
-            torque_into, qj, qdj, tau = hold.torque_into, self._v_qj, self._v_qdj, self._v_tau
+            torque = hold.torque_fn(self._v_qj, self._v_qdj, self._v_tau)  # writes qfrc_applied's joint part
         else:  # index arrays: copies, not views
-            torque_into, qj, qdj, tau = None, None, None, None
+            torque = None
             qpos, qvel, qfrc, qs, ds = d.qpos, d.qvel, d.qfrc_applied, self._q, self._d
         ball_pos, ball_qvel, ball_quat = self._v_ball_pos, self._v_ball_qvel, self._v_ball_quat
         b, decel = self.scene.ball, self.scene.turf.rolling_deceleration
@@ -225,8 +226,8 @@ class MujocoBackend(Backend):
         xfrc = self._v_ball_xfrc
         pushed = any(xfrc.tolist())  # xfrc.any(): a nonzero (or NaN) entry
         for _ in range(n_steps):
-            if torque_into is not None:
-                torque_into(qj, qdj, tau)
+            if torque is not None:
+                torque()
             else:
                 qfrc[ds] = hold.torque(qpos[qs], qvel[ds])
             if ball_pos[2] <= touch:

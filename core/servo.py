@@ -242,25 +242,47 @@ class ServoHold:
     def torque_into(self, q, qd, out) -> None:
         """`torque(q, qd)` written into `out` (an engine's joint-torque array): the same
         operations, every intermediate in a buffer of this hold."""
-        if self.A is None:
-            th, thd = q, qd
-        else:  # A.dot(q): A @ q, the same BLAS call (core/kinematics.py), written into the buffer
-            th, thd = self.A.dot(q, out=self._th), self.A.dot(qd, out=self._thd)
+        self.torque_fn(q, qd, out)()
+
+    def torque_fn(self, q, qd, out):
+        """A function of no arguments that writes `torque(q, qd)` into `out`, reading q and qd
+        (views of an engine's state) when it is called: the same operations, each
+        intermediate in a buffer of this hold, every name bound once (the per-step cost of
+        a physics step's servo is its dozen numpy calls)."""
+        A, AT, kp, kd_eff, kb = self.A, self.AT, self.kp, self.kd_eff, self.kb
+        hi, lo, target = self.hi, self.lo, self.target
         v, b, u = self._v, self._b, self._u
-        np.multiply(self.kb, thd, out=b)
-        np.multiply(self.kp, th, out=u)
-        np.subtract(self.target, u, out=v)
-        np.multiply(self.kd_eff, thd, out=u)
-        np.subtract(v, u, out=v)  # v = u + b
-        np.maximum(v, self.lo, out=v)
-        np.minimum(v, self.hi, out=v)
-        np.subtract(v, b, out=v)
-        np.maximum(v, self.lo, out=v)
-        if self.A is None:
-            np.minimum(v, self.hi, out=out)
-        else:
-            np.minimum(v, self.hi, out=v)
-            self.AT.dot(v, out=out)
+        mul, sub, mx, mn = np.multiply, np.subtract, np.maximum, np.minimum
+        if A is None:
+            def torque():
+                mul(kb, qd, out=b)
+                mul(kp, q, out=u)
+                sub(target, u, out=v)
+                mul(kd_eff, qd, out=u)
+                sub(v, u, out=v)  # v = u + b
+                mx(v, lo, out=v)
+                mn(v, hi, out=v)
+                sub(v, b, out=v)
+                mx(v, lo, out=v)
+                mn(v, hi, out=out)
+            return torque
+        th, thd, a_dot, at_dot = self._th, self._thd, A.dot, AT.dot
+
+        def torque():
+            a_dot(q, out=th)  # A.dot(q): A @ q, the same BLAS call (core/kinematics.py), into the buffer
+            a_dot(qd, out=thd)
+            mul(kb, thd, out=b)
+            mul(kp, th, out=u)
+            sub(target, u, out=v)
+            mul(kd_eff, thd, out=u)
+            sub(v, u, out=v)  # v = u + b
+            mx(v, lo, out=v)
+            mn(v, hi, out=v)
+            sub(v, b, out=v)
+            mx(v, lo, out=v)
+            mn(v, hi, out=v)
+            at_dot(v, out=out)
+        return torque
 
 
 def hip_swing_torque(robot: Robot, omega, side: str = "right", servo: ServoParams | None = None):

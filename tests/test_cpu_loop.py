@@ -134,6 +134,24 @@ def test_kick_offsets_fast_path():
             assert same(kicks.waveform_offset(np, param, float(tau)), kicks.waveform_offset(GENERIC, param, float(tau)))
 
 
+@pytest.mark.parametrize("robot", ["adult135", "adult135_pk"])
+def test_servo_torque_fn_is_torque(robot):
+    """MuJoCo's inner loop writes ServoHold.torque_fn into qfrc_applied: the bits of torque()."""
+    from kickbench.core.robot import robot_by_name
+    from kickbench.core.servo import ServoHold, servo_params
+    sp = servo_params(robot_by_name(robot))
+    rng = np.random.default_rng(8)
+    q, qd, out = np.empty(20), np.empty(20), np.empty(20)
+    for i in range(300):
+        hold = ServoHold(sp, rng.normal(0.0, 0.5, 20), None if i % 3 else rng.normal(0.0, 1.0, 20),
+                         None if i % 5 else rng.normal(0.0, 2.0, 20))
+        f = hold.torque_fn(q, qd, out)
+        for _ in range(3):
+            q[:], qd[:] = rng.normal(0.0, 0.5, 20), rng.normal(0.0, 6.0, 20)
+            f()
+            assert same(out, hold.torque(q, qd))
+
+
 def test_dot_is_matmul():
     """The fast paths write a @ b as a.dot(b): the same BLAS call for these float64 shapes and
     layouts (vector.vector, matrix.vector, vector.matrix, matrix.matrix, transposed views)."""

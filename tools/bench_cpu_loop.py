@@ -292,7 +292,8 @@ def main():
     print(f"{'case':<24} {'steps':>6} {'raw replay':>11} {'raw share':>10} {'loop':>8} {'trial':>8}"
           f" {'ratio replay':>12} {'ratio share':>11} {'ratio cpu':>9} {'rtf':>6}")
     for r in rows:
-        print(f"{r['case']:<24} {r['steps']:>6} {r['raw_replay_steps_per_s']:>11.0f} {r['raw_share_steps_per_s']:>10.0f}"
+        print(f"{r['case']:<24} {r['steps']:>6} {r['raw_replay_steps_per_s']:>11.0f}"
+              f" {r['raw_share_steps_per_s']:>10.0f}"
               f" {r['loop_steps_per_s']:>8.0f} {r['trial_steps_per_s']:>8.0f} {r['ratio_replay']:>12.3f}"
               f" {r['ratio_share']:>11.3f} {r['ratio_cpu']:>9.3f} {r['rtf']:>6.2f}")
     print("(steps/s of wall time; ratio = closed-loop steps/s over raw mj_step steps/s; loop = simulate's loop, "
