@@ -59,12 +59,14 @@ def check_finite(obs: Observation, fastest_body: tuple[str, float] | None = None
     speed too, given `ball_radius`), or a robot body faster than BODY_SPEED_MAX
     (`fastest_body`: the backend's (name, speed); the trunk's speed when None)."""
     t = obs.t
-    if not np.isfinite(np.concatenate(_state_fields(obs), axis=None)).all():
+    finite = np.isfinite(np.concatenate(_state_fields(obs), axis=None))
+    if np.count_nonzero(finite) != finite.size:  # finite.all()
         for name in _STATE:  # name the first non-finite field (only on the failure path)
             if not np.all(np.isfinite(getattr(obs, name))):
                 raise SimulationDiverged(sanity.describe(sanity.NON_FINITE, t, name=name))
-    # every value is finite here, so the largest |qd| as Python floats is numpy's max
-    if max(map(abs, np.ravel(obs.joint_qd).tolist()), default=0.0) > JOINT_SPEED_MAX:
+    # every value is finite here, so the largest |qd| is the larger of max(qd) and -min(qd)
+    qd = np.ravel(obs.joint_qd).tolist()
+    if qd and max(max(qd), -min(qd)) > JOINT_SPEED_MAX:
         qd = np.abs(obs.joint_qd)
         from .core.robot import JOINT_NAMES
         j = int(np.argmax(qd))
