@@ -12,6 +12,7 @@ p = x - z_c / g x_ddot; gains from the discrete algebraic Riccati equation.
 """
 from __future__ import annotations
 
+import bisect
 from dataclasses import dataclass
 from typing import NamedTuple, Sequence
 
@@ -141,12 +142,26 @@ def plan_end_time(plan: Plan) -> float:
 # --- Per-tick evaluation (xp) ---------------------------------------------------
 # CPU fast paths (`xp is np`, a scalar time): the same floating-point operations on Python
 # floats and ints, results built with one np.array call (see core/kinematics.py).
+_STEP_LISTS: list = [None, None]  # (plan content, (t0, dur, ds) as lists of floats)
+
+
+def _step_lists(plan: Plan):
+    """plan.t0, dur, ds as Python lists, kept while the plan's content is the same (checked by
+    its bytes, like _zmp_table)."""
+    key = (plan.t0.tobytes(), plan.dur.tobytes(), plan.ds.tobytes())
+    if _STEP_LISTS[0] != key:
+        _STEP_LISTS[1] = (np.asarray(plan.t0, float).tolist(), np.asarray(plan.dur, float).tolist(),
+                          np.asarray(plan.ds, float).tolist())
+        _STEP_LISTS[0] = key
+    return _STEP_LISTS[1]
+
+
 def step_index(xp, plan: Plan, t):
     if xp is np:
-        k = plan.t0.searchsorted(t, side="right") - 1
-        if isinstance(t, float):  # a Python int, as clip's value
-            return min(max(int(k), 0), plan.t0.shape[0] - 1)
-        return clip(xp, k, 0, plan.t0.shape[0] - 1)
+        if isinstance(t, float):  # a Python int, as clip's value (bisect_right is searchsorted "right", NaN last)
+            t0 = _step_lists(plan)[0]
+            return min(max(bisect.bisect_right(t0, t) - 1, 0), len(t0) - 1)
+        return clip(xp, plan.t0.searchsorted(t, side="right") - 1, 0, plan.t0.shape[0] - 1)
     return clip(xp, xp.searchsorted(plan.t0, t, side="right") - 1, 0, plan.t0.shape[0] - 1)
 
 
@@ -200,7 +215,8 @@ def swing_phase(xp, plan: Plan, t):
     """(step index k, time since step start, single-support phase in [0, 1])."""
     k = step_index(xp, plan, t)
     if xp is np and isinstance(t, float):
-        t0, dur, ds = plan.t0[k].item(), plan.dur[k].item(), plan.ds[k].item()
+        t0s, durs, dss = _step_lists(plan)
+        t0, dur, ds = t0s[k], durs[k], dss[k]
         tau = t - t0
         return k, tau, fclip((tau - ds) / fmax(dur - ds, 1e-6), 0.0, 1.0)
     tau = t - plan.t0[k]

@@ -220,3 +220,13 @@ def test_kick_metrics_update_fast_path(side):
         s_slow = km.update(GENERIC, s_slow, x)
         assert same(s_fast, s_slow), i
     assert same(km.summary(np, s_fast), km.summary(GENERIC, s_slow))
+
+
+def test_step_index_fast_path():
+    _, plans = _kick_plans()
+    rng = np.random.default_rng(9)
+    for plan in plans:
+        for t in [*rng.uniform(-1.0, plan.t0[-1] + 2.0, 300), *plan.t0, *(plan.t0 + plan.ds), math.nan, -0.0, 1e9]:
+            t = np.float64(t)
+            assert same(gait.step_index(np, plan, t), gait.step_index(GENERIC, plan, t))
+            assert same(gait.swing_phase(np, plan, t), gait.swing_phase(GENERIC, plan, t))
