@@ -104,6 +104,7 @@ class MujocoBackend(Backend):
         self._v_ball_vel, self._v_ball_w = d.qvel[bd:bd + 3], d.qvel[bd + 3:bd + 6]
         self._v_ball_qvel = d.qvel[bd:bd + 6]
         self._v_ball_xfrc = d.xfrc_applied[self._ball_body]
+        self._last_hold = None  # (inputs, ServoHold, its torque function) of the last run_servo
         self._v_warnings = d.warning.number
         b, roots = self._robot_bodies, self._robot_roots
         self._v_bodies = isinstance(b, slice) and isinstance(roots, int)
@@ -207,15 +208,23 @@ class MujocoBackend(Backend):
         # core.turf.rolling_resistance_floats read from Python floats: the ball's world
         # angular velocity is its local one turned by its quaternion, written out.
         #
-        # Per physics step: the servo writes straight into qfrc_applied (ServoHold.torque_into),
+        # Per physics step: the servo writes straight into qfrc_applied (ServoHold.torque_fn),
         # and a ball on the ground whose wrench is certainly zero (at rest: rolling_resistance's
         # AT_REST test, its spin bounded by |w_local|) skips the quaternion and the wrench.
-        hold = ServoHold(servo, q_ref, qd_ref, tau_ff)
+        # A tick sampled step by step (kickbench.sim's fine ticks) calls this once per step with
+        # the same reference: the hold of the last call is used again while its inputs' bytes match.
         m, d, mj_step = self.model, self.data, self._mj.mj_step
-        if self._v_contiguous:
-            torque = hold.torque_fn(self._v_qj, self._v_qdj, self._v_tau)  # writes qfrc_applied's joint part
-        else:  # index arrays: copies, not views
-            torque = None
+        key = (servo, None if q_ref is None else np.asarray(q_ref, float).tobytes(),
+               None if qd_ref is None else np.asarray(qd_ref, float).tobytes(),
+               None if tau_ff is None else np.asarray(tau_ff, float).tobytes())
+        last = self._last_hold
+        if last is not None and last[0][0] is servo and last[0][1:] == key[1:]:
+            hold, torque = last[1], last[2]
+        else:
+            hold = ServoHold(servo, q_ref, qd_ref, tau_ff)
+            torque = hold.torque_fn(self._v_qj, self._v_qdj, self._v_tau) if self._v_contiguous else None
+            self._last_hold = (key, hold, torque)
+        if torque is None:  # index arrays: copies, not views
             qpos, qvel, qfrc, qs, ds = d.qpos, d.qvel, d.qfrc_applied, self._q, self._d
         ball_pos, ball_qvel, ball_quat = self._v_ball_pos, self._v_ball_qvel, self._v_ball_quat
         b, decel = self.scene.ball, self.scene.turf.rolling_deceleration
