@@ -204,7 +204,6 @@ class Controller:
                     unreachable=unreachable, step=k)
         return state, q, info
 
-
     def _step_np(self, plan: Plan, state: CtrlState, obs: Obs):
         """`step` for xp = numpy: the same floating-point operations in the same order, on
         Python floats where the generic code works on numpy scalars, with numpy's

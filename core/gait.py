@@ -142,18 +142,19 @@ def plan_end_time(plan: Plan) -> float:
 # --- Per-tick evaluation (xp) ---------------------------------------------------
 # CPU fast paths (`xp is np`, a scalar time): the same floating-point operations on Python
 # floats and ints, results built with one np.array call (see core/kinematics.py).
-_STEP_LISTS: list = [None, None]  # (plan content, (t0, dur, ds) as lists of floats)
+_STEP_LISTS = None  # (plan content, (t0, dur, ds) as lists of floats); replaced whole, so thread-safe
 
 
 def _step_lists(plan: Plan):
     """plan.t0, dur, ds as Python lists, kept while the plan's content is the same (checked by
     its bytes, like _zmp_table)."""
+    global _STEP_LISTS
     key = (plan.t0.tobytes(), plan.dur.tobytes(), plan.ds.tobytes())
-    if _STEP_LISTS[0] != key:
-        _STEP_LISTS[1] = (np.asarray(plan.t0, float).tolist(), np.asarray(plan.dur, float).tolist(),
-                          np.asarray(plan.ds, float).tolist())
-        _STEP_LISTS[0] = key
-    return _STEP_LISTS[1]
+    entry = _STEP_LISTS
+    if entry is None or entry[0] != key:
+        entry = _STEP_LISTS = (key, (np.asarray(plan.t0, float).tolist(), np.asarray(plan.dur, float).tolist(),
+                                     np.asarray(plan.ds, float).tolist()))
+    return entry[1]
 
 
 def step_index(xp, plan: Plan, t):
@@ -175,7 +176,7 @@ def zmp_reference(xp, plan: Plan, ts):
     return plan.zmp_from[k] + (plan.zmp_to[k] - plan.zmp_from[k]) * a[:, None]
 
 
-_ZMP_TABLE: list = [None, None]  # (plan content it was built from, tables)
+_ZMP_TABLE = None  # (plan content it was built from, tables); replaced whole, so thread-safe
 
 
 def _zmp_table(plan: Plan):
@@ -184,14 +185,15 @@ def _zmp_table(plan: Plan):
     clip(that - 1, 0, N - 1) (row 0 repeats step 0), so the step index needs no arithmetic.
     Kept while the plan's content is the same (checked by its bytes: a plan changed in place
     gets new ones)."""
+    global _ZMP_TABLE
     key = (plan.t0.tobytes(), plan.ds.tobytes(), plan.zmp_from.tobytes(), plan.zmp_to.tobytes())
-    if _ZMP_TABLE[0] != key:
+    entry = _ZMP_TABLE
+    if entry is None or entry[0] != key:
         t0, ds, zf, zt = (np.asarray(a, float) for a in (plan.t0, plan.ds, plan.zmp_from, plan.zmp_to))
         rows = np.concatenate([[0], np.arange(t0.shape[0])])  # row j: step max(j - 1, 0)
-        _ZMP_TABLE[1] = (np.ascontiguousarray(t0), t0[rows], np.maximum(ds, 1e-6)[rows],
-                         np.ascontiguousarray(zf[rows]), np.ascontiguousarray((zt - zf)[rows]))
-        _ZMP_TABLE[0] = key
-    return _ZMP_TABLE[1]
+        entry = _ZMP_TABLE = (key, (np.ascontiguousarray(t0), t0[rows], np.maximum(ds, 1e-6)[rows],
+                                    np.ascontiguousarray(zf[rows]), np.ascontiguousarray((zt - zf)[rows])))
+    return entry[1]
 
 
 def _zmp_reference_np(plan: Plan, ts):

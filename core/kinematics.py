@@ -10,9 +10,9 @@ no value-dependent Python control flow, so they jit and vmap.
 """
 from __future__ import annotations
 
-import numpy as np
-
 import math
+
+import numpy as np
 
 from .robot import ADULT135, ANKLE_TO_SOLE, FOOT_X_OFFSET, HIP_DROP, HIP_Y, SHANK, THIGH, Robot
 from .xputil import clip, fclip
