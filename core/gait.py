@@ -12,12 +12,13 @@ p = x - z_c / g x_ddot; gains from the discrete algebraic Riccati equation.
 """
 from __future__ import annotations
 
+import bisect
 from dataclasses import dataclass
 from typing import NamedTuple, Sequence
 
 import numpy as np
 
-from .xputil import clip
+from .xputil import clip, fclip, fmax
 
 GRAVITY = 9.81
 NO_SWING = -1
@@ -136,16 +137,73 @@ def plan_steps(n_steps: int, velocity: Sequence[float] = (0.0, 0.0, 0.0),
 
 
 # --- Per-tick evaluation (xp) ---------------------------------------------------
+# CPU fast paths (`xp is np`, a scalar time): the same floating-point operations on Python
+# floats and ints, results built with one np.array call (see core/kinematics.py).
+_STEP_LISTS = None  # (plan content, (t0, dur, ds) as lists of floats); replaced whole, so thread-safe
+
+
+def _step_lists(plan: Plan):
+    """plan.t0, dur, ds as Python lists, kept while the plan's content is the same (checked by
+    its bytes, like _zmp_table)."""
+    global _STEP_LISTS
+    key = (plan.t0.tobytes(), plan.dur.tobytes(), plan.ds.tobytes())
+    entry = _STEP_LISTS
+    if entry is None or entry[0] != key:
+        entry = _STEP_LISTS = (key, (np.asarray(plan.t0, float).tolist(), np.asarray(plan.dur, float).tolist(),
+                                     np.asarray(plan.ds, float).tolist()))
+    return entry[1]
+
+
 def step_index(xp, plan: Plan, t):
+    if xp is np:
+        if isinstance(t, float):  # a Python int, as clip's value (bisect_right is searchsorted "right", NaN last)
+            t0 = _step_lists(plan)[0]
+            return min(max(bisect.bisect_right(t0, t) - 1, 0), len(t0) - 1)
+        return clip(xp, plan.t0.searchsorted(t, side="right") - 1, 0, plan.t0.shape[0] - 1)
     return clip(xp, xp.searchsorted(plan.t0, t, side="right") - 1, 0, plan.t0.shape[0] - 1)
 
 
 def zmp_reference(xp, plan: Plan, ts):
     """ZMP reference (len(ts), 2) at times ts: linear shift during double
     support, then the support foot's centre."""
+    if xp is np:
+        return _zmp_reference_np(plan, ts)
     k = step_index(xp, plan, ts)
     a = clip(xp, (ts - plan.t0[k]) / xp.maximum(plan.ds[k], 1e-6), 0.0, 1.0)
     return plan.zmp_from[k] + (plan.zmp_to[k] - plan.zmp_from[k]) * a[:, None]
+
+
+_ZMP_TABLE = None  # (plan content it was built from, tables); replaced whole, so thread-safe
+
+
+def _zmp_table(plan: Plan):
+    """zmp_reference's per-step arrays of `plan`: t0 (for searchsorted), and t0, max(ds, 1e-6),
+    zmp_from, zmp_to - zmp_from by row `searchsorted(t0, t, "right")`, i.e. of step
+    clip(that - 1, 0, N - 1) (row 0 repeats step 0), so the step index needs no arithmetic.
+    Kept while the plan's content is the same (checked by its bytes: a plan changed in place
+    gets new ones)."""
+    global _ZMP_TABLE
+    key = (plan.t0.tobytes(), plan.ds.tobytes(), plan.zmp_from.tobytes(), plan.zmp_to.tobytes())
+    entry = _ZMP_TABLE
+    if entry is None or entry[0] != key:
+        t0, ds, zf, zt = (np.asarray(a, float) for a in (plan.t0, plan.ds, plan.zmp_from, plan.zmp_to))
+        rows = np.concatenate([[0], np.arange(t0.shape[0])])  # row j: step max(j - 1, 0)
+        entry = _ZMP_TABLE = (key, (np.ascontiguousarray(t0), t0[rows], np.maximum(ds, 1e-6)[rows],
+                                    np.ascontiguousarray(zf[rows]), np.ascontiguousarray((zt - zf)[rows])))
+    return entry[1]
+
+
+def _zmp_reference_np(plan: Plan, ts):
+    """zmp_reference on numpy: the same elementwise operations on rows gathered with take."""
+    t0, t0_k, ds_k, zf_k, dz_k = _zmp_table(plan)
+    k = t0.searchsorted(ts, side="right")  # a row of the table (step clip(k - 1, 0, N - 1))
+    a = np.subtract(ts, t0_k.take(k))
+    np.divide(a, ds_k.take(k), out=a)
+    np.maximum(a, 0.0, out=a)
+    np.minimum(a, 1.0, out=a)
+    out = dz_k.take(k, axis=0)
+    np.multiply(out, a[:, None], out=out)
+    return np.add(zf_k.take(k, axis=0), out, out=out)
 
 
 def smoothstep5(s):
@@ -155,6 +213,11 @@ def smoothstep5(s):
 def swing_phase(xp, plan: Plan, t):
     """(step index k, time since step start, single-support phase in [0, 1])."""
     k = step_index(xp, plan, t)
+    if xp is np and isinstance(t, float):
+        t0s, durs, dss = _step_lists(plan)
+        t0, dur, ds = t0s[k], durs[k], dss[k]
+        tau = t - t0
+        return k, tau, fclip((tau - ds) / fmax(dur - ds, 1e-6), 0.0, 1.0)
     tau = t - plan.t0[k]
     ss = xp.maximum(plan.dur[k] - plan.ds[k], 1e-6)
     return k, tau, clip(xp, (tau - plan.ds[k]) / ss, 0.0, 1.0)
@@ -165,6 +228,8 @@ def foot_poses(xp, plan: Plan, t, phase=None):
     The swing foot moves with a quintic smoothstep and lifts on a raised cosine.
     `phase` is swing_phase(xp, plan, t) when the caller already has it."""
     k, _, s = swing_phase(xp, plan, t) if phase is None else phase
+    if xp is np and isinstance(s, float):
+        return _foot_poses_np(plan, k, s)
     f0, f1 = plan.foot_from[k], plan.foot_to[k]
     h = smoothstep5(s)
     xy_yaw = f0 + (f1 - f0) * h
@@ -173,6 +238,25 @@ def foot_poses(xp, plan: Plan, t, phase=None):
     moving = xp.concatenate([xy_yaw[:, :2], z * xp.ones((2, 1)), xy_yaw[:, 2:]], axis=1)
     still = xp.concatenate([f1[:, :2], xp.zeros((2, 1)), f1[:, 2:]], axis=1)
     return xp.where(is_swing[:, None], moving, still)
+
+
+def _foot_poses_np(plan: Plan, k: int, s: float) -> np.ndarray:
+    return np.array(_foot_rows_np(plan, k, s))
+
+
+def _foot_rows_np(plan: Plan, k: int, s: float) -> list:
+    """foot_poses' two rows as tuples of Python floats (the same operations)."""
+    (a0, a1), (b0, b1) = plan.foot_from[k].tolist(), plan.foot_to[k].tolist()
+    h = smoothstep5(s)
+    z = plan.lift[k].item() * 0.5 * (1.0 - float(np.cos(2.0 * np.pi * s)))
+    sw = plan.swing[k]
+    rows = []
+    for side, f0, f1 in ((LEFT, a0, b0), (RIGHT, a1, b1)):
+        if sw == side:  # moving: f0 + (f1 - f0) h, lifted by z
+            rows.append((f0[0] + (f1[0] - f0[0]) * h, f0[1] + (f1[1] - f0[1]) * h, z, f0[2] + (f1[2] - f0[2]) * h))
+        else:
+            rows.append((f1[0], f1[1], 0.0, f1[2]))
+    return rows
 
 
 # --- Preview control --------------------------------------------------------------
@@ -218,6 +302,11 @@ def preview_update(xp, gains: PreviewGains, x, esum, z_now, z_future):
     """One preview-control tick for one axis. x: (3,) cart state, esum: integral
     of ZMP error, z_now: reference now, z_future: (H,) reference at t + dt ... t + H dt.
     Returns (x_next, esum_next, zmp_model_now)."""
+    if xp is np:  # a.dot(b): a @ b, the same BLAS call for these float64 vectors (core/kinematics.py)
+        p = gains.C.dot(x)
+        esum = esum + (p - z_now)
+        u = -gains.Gi * esum - gains.Gx.dot(x) - gains.Gd.dot(z_future)
+        return gains.A.dot(x) + gains.B * u, esum, p
     p = gains.C @ x
     esum = esum + (p - z_now)
     u = -gains.Gi * esum - gains.Gx @ x - gains.Gd @ z_future

@@ -218,7 +218,9 @@ class ServoHold:
             ff = np.asarray(tau_ff, float)
             target = target + (ff if c.A is None else c.ff_map @ ff)
         self.target = target
-        self._v, self._b = np.empty(len(c.kp)), np.empty(len(c.kp))
+        n = len(c.kp)
+        self._v, self._b, self._u = np.empty(n), np.empty(n), np.empty(n)
+        self._th, self._thd = (None, None) if c.A is None else (np.empty(n), np.empty(n))
 
     def torque(self, q, qd) -> np.ndarray:
         """Joint torques at the measured joint state (q, qd); a new array."""
@@ -236,6 +238,51 @@ class ServoHold:
         np.maximum(v, self.lo, out=v)
         np.minimum(v, self.hi, out=v)
         return v.copy() if self.A is None else self.AT @ v
+
+    def torque_into(self, q, qd, out) -> None:
+        """`torque(q, qd)` written into `out` (an engine's joint-torque array): the same
+        operations, every intermediate in a buffer of this hold."""
+        self.torque_fn(q, qd, out)()
+
+    def torque_fn(self, q, qd, out):
+        """A function of no arguments that writes `torque(q, qd)` into `out`, reading q and qd
+        (views of an engine's state) when it is called: the same operations, each
+        intermediate in a buffer of this hold, every name bound once (the per-step cost of
+        a physics step's servo is its dozen numpy calls)."""
+        A, AT, kp, kd_eff, kb = self.A, self.AT, self.kp, self.kd_eff, self.kb
+        hi, lo, target = self.hi, self.lo, self.target
+        v, b, u = self._v, self._b, self._u
+        mul, sub, mx, mn = np.multiply, np.subtract, np.maximum, np.minimum
+        if A is None:
+            def torque():
+                mul(kb, qd, out=b)
+                mul(kp, q, out=u)
+                sub(target, u, out=v)
+                mul(kd_eff, qd, out=u)
+                sub(v, u, out=v)  # v = u + b
+                mx(v, lo, out=v)
+                mn(v, hi, out=v)
+                sub(v, b, out=v)
+                mx(v, lo, out=v)
+                mn(v, hi, out=out)
+            return torque
+        th, thd, a_dot, at_dot = self._th, self._thd, A.dot, AT.dot
+
+        def torque():
+            a_dot(q, out=th)  # A.dot(q): A @ q, the same BLAS call (core/kinematics.py), into the buffer
+            a_dot(qd, out=thd)
+            mul(kb, thd, out=b)
+            mul(kp, th, out=u)
+            sub(target, u, out=v)
+            mul(kd_eff, thd, out=u)
+            sub(v, u, out=v)  # v = u + b
+            mx(v, lo, out=v)
+            mn(v, hi, out=v)
+            sub(v, b, out=v)
+            mx(v, lo, out=v)
+            mn(v, hi, out=v)
+            at_dot(v, out=out)
+        return torque
 
 
 def hip_swing_torque(robot: Robot, omega, side: str = "right", servo: ServoParams | None = None):
