@@ -240,7 +240,7 @@ class Controller:
         trunk0, trunk1, trunk2 = cx0 - off0, cy0 - off1, 0.0 * cx0 + cfg.hip_height + HIP_DROP
         trunk = np.array((trunk0, trunk1, trunk2))
 
-        dx, dz, dknee = kicks.swing_offset(np, plan.kick_kind[k], plan.kick_param[k], tau)
+        dx, dy, dz, dknee = kicks.kick_offset(np, plan.kick_kind[k], plan.kick_param[k], tau)
         swing = plan.swing[k]
 
         roll, pitch = _quat_tilt(np, obs.quat)
@@ -257,9 +257,10 @@ class Controller:
             is_swing = swing == i
             fyaw = f[3]
             ddx = float(dx) if is_swing else 0.0
+            ddy = float(dy) if is_swing else 0.0
             ddz = float(dz) if is_swing else 0.0
             h2 = 0.0 * fyaw
-            c0, c1, c2 = f[0] + h0 * ddx, f[1] + h1 * ddx, f[2] + ANKLE_TO_SOLE + ddz
+            c0, c1, c2 = f[0] + h0 * ddx - h1 * ddy, f[1] + h1 * ddx + h0 * ddy, f[2] + ANKLE_TO_SOLE + ddz
             ankle_w0, ankle_w1, ankle_w2 = c0 - h0 * FOOT_X_OFFSET, c1 - h1 * FOOT_X_OFFSET, c2 - h2 * FOOT_X_OFFSET
             r_foot_w = _rot_z_cs(h0, h1)
             ankle_rel = r_trunk_t.dot(np.array((ankle_w0 - trunk0, ankle_w1 - trunk1, ankle_w2 - trunk2))) - _HIP[side]

@@ -230,3 +230,26 @@ def test_step_index_fast_path():
             t = np.float64(t)
             assert same(gait.step_index(np, plan, t), gait.step_index(GENERIC, plan, t))
             assert same(gait.swing_phase(np, plan, t), gait.swing_phase(GENERIC, plan, t))
+
+
+def test_controller_step_fast_path_on_directional_kicks():
+    """The lateral foot offset (core.kicks.kick_offset's dy) takes the same path on numpy:
+    bit for bit against the generic code over 45 and 90 degree kicks, whose dy is not zero."""
+    from kickbench.core import kicks
+    sc = load(ROOT / "scenarios" / "omnidirectional.toml")
+    ctrl = controller_for(sc)
+    cases = [k for k in sc.kicks if k.name.endswith(("@45", "@90"))]
+    assert cases, [k.name for k in sc.kicks]
+    rng = np.random.default_rng(3)
+    largest_dy = 0.0
+    for i, k in enumerate(cases):
+        plan = kick_trial.setup_kick(sc, k, ctrl, 0, 2000 + i).plan
+        st = ctrl.init_state(np, plan)
+        for o in _random_obs(rng, int((plan.t0[-1] + 0.5) / ctrl.config.dt)):
+            fast = ctrl.step(np, plan, st, o)
+            assert same(fast, ctrl.step(GENERIC, plan, st, o)), (k.name, float(st.t))
+            j = int(fast[2]["step"])
+            _, dy, _, _ = kicks.kick_offset(np, plan.kick_kind[j], plan.kick_param[j], float(st.t) + ctrl.config.dt - plan.t0[j])
+            largest_dy = max(largest_dy, abs(float(dy)))
+            st = fast[0]
+    assert largest_dy > 0.01
