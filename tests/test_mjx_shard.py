@@ -13,7 +13,9 @@ program (optimized HLO of the two differs in loop-carry order and fusion; both a
 deterministic), and a kick amplifies last bits (docs/mjx.md, "Devices"). Every discrete column
 (case, placement, ok, fell, contact, contacts, rest) must be equal and every number equal to
 1e-3 relative (observed: 2e-5, 5e-4 for a direction error of 0.15 deg). A third process reads
-the 1-device run's compilation cache: no XLA compile, the same rows bit for bit."""
+the 1-device run's compilation cache: no XLA compile, the same rows bit for bit. The cache is
+the one every MJX test uses (KICKBENCH_JAX_CACHE, default ~/.cache/kickbench/jax; a temporary
+folder if that is off), so a second run of the suite compiles nothing here."""
 from __future__ import annotations
 
 import json
@@ -62,9 +64,11 @@ print("RESULT " + json.dumps(out))
 """
 
 
-def _start(counts: str, cache: Path) -> subprocess.Popen:
+def _start(counts: str, cache: Path | None) -> subprocess.Popen:
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4", JAX_PLATFORMS="cpu",
-               KICKBENCH_MJX_CHUNK="2", KICKBENCH_JAX_CACHE=str(cache))
+               KICKBENCH_MJX_CHUNK="2")
+    if cache is not None:
+        env["KICKBENCH_JAX_CACHE"] = str(cache)
     for k in ("KICKBENCH_MJX_DEVICES", "KICKBENCH_MJX_EARLY_STOP", "KICKBENCH_MJX_STOP_TICKS"):
         env.pop(k, None)
     return subprocess.Popen([sys.executable, "-c", SCRIPT, str(ROOT / "scenarios" / "placement_mjx.toml"), counts],
@@ -106,12 +110,13 @@ def _close(a: dict, b: dict) -> dict:
 
 @pytest.fixture(scope="module")
 def sharded(tmp_path_factory):
-    """The 4-device and the 1-device run, side by side, each with its own (empty) cache."""
-    caches = {n: tmp_path_factory.mktemp(f"jax_cache_{n}") for n in ("4", "1")}
-    procs = {n: _start(n, caches[n]) for n in caches}
+    """The 4-device and the 1-device run, side by side."""
+    off = os.environ.get("KICKBENCH_JAX_CACHE", "x").strip().lower() in ("", "0", "off", "none")
+    cache = tmp_path_factory.mktemp("jax_cache") if off else None
+    procs = {n: _start(n, cache) for n in ("4", "1")}
     out = {n: _finish(p) for n, p in procs.items()}
     assert all(o["jax_devices"] == 4 for o in out.values())
-    return {n: o[n] for n, o in out.items()}, caches
+    return {n: o[n] for n, o in out.items()}, cache
 
 
 def test_sharded_rows_equal_one_device(sharded):
@@ -126,15 +131,14 @@ def test_sharded_rows_equal_one_device(sharded):
     assert [_close(a, b) for a, b in zip(four["rows"], one["rows"])] == [{}] * 7
     same = sum(x == y for x, y in zip(_strip(four["rows"]), _strip(one["rows"])))
     print(f"{same} of 7 rows bit-identical on 4 devices and on 1")
-    # a cold cache: both programs compiled (and written)
-    assert four["hits"] == 0 and one["hits"] == 0 and four["requests"] >= 1 and one["requests"] >= 1
-    assert any(Path(four["cache"]).iterdir())
+    assert four["requests"] >= 1 and one["requests"] >= 1  # the persistent cache is on (and now holds both)
+    assert four["cache"] == one["cache"] and any(Path(one["cache"]).iterdir())
 
 
 def test_second_process_reads_the_compilation_cache(sharded):
     """The same shapes in a new process: the program comes from the cache, rows unchanged."""
-    out, caches = sharded
-    again = _finish(_start("1", caches["1"]))["1"]
-    assert again["cache"] == str(caches["1"])
+    out, cache = sharded
+    again = _finish(_start("1", cache))["1"]
+    assert again["cache"] == out["1"]["cache"]
     assert again["requests"] >= 1 and again["hits"] == again["requests"]
     assert _strip(again["rows"]) == _strip(out["1"]["rows"])
