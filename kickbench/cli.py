@@ -287,7 +287,7 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--backend", action="append", help="backend name (repeatable); default: the scenario's")
     r.add_argument("--trials", type=int, help="trials per cell (overrides the scenario)")
     r.add_argument("--timeout", type=float, help="kick trials end at this sim time, s (overrides [kick_gait] timeout_s; "
-                   "a batched backend such as MJX always simulates that long)")
+                   "MJX simulates at most that long and stops a batch once every trial has rested or fallen)")
     r.add_argument("--jobs", type=int, default=default_jobs(), help="parallel processes (default: all cores)")
     r.add_argument("--out", help="directory for trials.csv and run.json (resumable)")
     r.add_argument("--rerun", action="store_true",
