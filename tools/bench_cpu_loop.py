@@ -61,20 +61,8 @@ class _Wrapped:
         self._hook(m, d)
 
 
-class _TimedMujoco:
-    """The mujoco module with mj_step timed (tools/physics_study.py)."""
-
-    def __init__(self, mj):
-        self._mj, self.seconds, self.steps = mj, 0.0, 0
-
-    def __getattr__(self, name):
-        return getattr(self._mj, name)
-
-    def mj_step(self, m, d):
-        t0 = time.perf_counter()
-        self._mj.mj_step(m, d)
-        self.seconds += time.perf_counter() - t0
-        self.steps += 1
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from physics_study import _TimedMujoco  # noqa: E402  (mj_step timed; one definition for both tools)
 
 
 # --- identity ---------------------------------------------------------------------

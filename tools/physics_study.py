@@ -55,7 +55,7 @@ class _TimedMujoco:
     """The mujoco module with mj_step timed: how much of a trial's wall time is physics."""
 
     def __init__(self, mj):
-        self._mj, self.seconds = mj, 0.0
+        self._mj, self.seconds, self.steps = mj, 0.0, 0
 
     def __getattr__(self, name):
         return getattr(self._mj, name)
@@ -64,6 +64,7 @@ class _TimedMujoco:
         t0 = time.perf_counter()
         self._mj.mj_step(m, d)
         self.seconds += time.perf_counter() - t0
+        self.steps += 1
 
 
 def kick_cost(timestep: float, trials: int = 4) -> dict:
