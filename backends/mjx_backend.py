@@ -74,8 +74,9 @@ FIDELITY: dict[str, str] = {
 class BatchResult:
     """Per-trial outcomes (numpy, leading dim = trials). Positions are world frame.
 
-    Frozen at the fall / divergence / rest tick: trunk_final, trunk_quat_final,
-    ball_final, ball_max_speed(_time), ball_touch*, kick, ball_rest_since, sim_time.
+    Frozen at the divergence / rest tick (and the fall's, with stop_on_fall): trunk_final,
+    trunk_quat_final, ball_final, ball_max_speed(_time), ball_touch*, kick, ball_rest_since,
+    sim_time.
     """
 
     fell: np.ndarray  # (B,) bool
@@ -101,7 +102,8 @@ class BatchResult:
     ball_placed: np.ndarray | None = None  # (B,) bool: a BallPlacement happened
     ball_place_time: np.ndarray | None = None  # (B,) s, nan if not placed
     kick: dict = field(default_factory=dict)  # kick_metrics.summary keys -> (B,) arrays (nan: not measured)
-    ball_rest_since: np.ndarray | None = None  # (B,) kick_metrics.rest_since at the end (nan: the ball moved)
+    ball_moved: np.ndarray | None = None  # (B,) bool: core.trial_rules.TrialTicks.moved (the placed ball moved)
+    ball_rest_since: np.ndarray | None = None  # (B,) trial_rules.rest_since at the end (nan: the ball moved)
     ball_rested: np.ndarray | None = None  # (B,) bool: the trial ended because its ball rested (rest_after)
     ticks_run: np.ndarray | None = None  # (B,) control ticks the trial's device ran (the batch's early stop)
     record_t: np.ndarray | None = None  # (R,) times of the decimated series
@@ -159,7 +161,7 @@ class BallPlacement:
     (forward, left) in the heading frame of `yaw` from the measured foot tip of leg
     `side`; the kick metrics (BatchResult.kick) start with it and sample until
     `window_end`. The trial ends at the first tick at or after `rest_after` where its
-    ball has rested (core.kick_metrics.ball_rested; kick trials: the end of the walk,
+    ball has rested (core.trial_rules.ball_rested; kick trials: the end of the walk,
     as kickbench.kick_trial); inf: at the horizon (or a fall / divergence)."""
 
     time: Any  # (B,) s
@@ -211,6 +213,7 @@ class CompileKey(NamedTuple):
     dtype: str
     devices: tuple  # the mesh's device ids
     stop_ticks: int  # control ticks per early-stop check
+    stop_on_fall: bool  # a fall ends the trial (else it goes on until its ball rests)
 
 
 def enable_compile_cache() -> str | None:
@@ -371,11 +374,11 @@ class MjxBackend(Backend):
         return max(1, int(round(controller.config.dt / self.timestep)))
 
     def compile_key(self, controller: Controller, servo: ServoParams, batch: int, n_ticks: int, plan_size: int,
-                    record_every: int) -> CompileKey:
+                    record_every: int, stop_on_fall: bool = True) -> CompileKey:
         return CompileKey(controller.config, controller.robot, servo_key(servo), int(batch), int(n_ticks),
                           int(plan_size), self._decimation(controller), int(record_every), self.options,
                           float(self.timestep), str(self.float_dtype), tuple(d.id for d in self.devices),
-                          int(self.stop_check_ticks))
+                          int(self.stop_check_ticks), bool(stop_on_fall))
 
     def _shardings(self):
         """(batch-sharded, replicated) NamedShardings of the backend's mesh."""
@@ -384,7 +387,8 @@ class MjxBackend(Backend):
         return NamedSharding(mesh, PartitionSpec(AXIS)), NamedSharding(mesh, PartitionSpec())
 
     def compile_batch(self, controller: Controller, batch: int, n_ticks: int, plan_size: int,
-                      servo: ServoParams | None = None, record_every: int = 0) -> tuple[Any, float]:
+                      servo: ServoParams | None = None, record_every: int = 0,
+                      stop_on_fall: bool = True) -> tuple[Any, float]:
         """Ahead-of-time compile for one (batch, horizon, plan size) shape, `batch` (all
         devices together) a multiple of the device count; cached by `compile_key` (and
         on disk: enable_compile_cache). Returns (executable, seconds spent now: tracing,
@@ -395,11 +399,12 @@ class MjxBackend(Backend):
             raise ValueError(f"batch {batch} is not a multiple of the {len(self.devices)} devices")
         import jax
         servo = servo or servo_params(controller.robot)
-        key = self.compile_key(controller, servo, batch, n_ticks, plan_size, record_every)
+        key = self.compile_key(controller, servo, batch, n_ticks, plan_size, record_every, stop_on_fall)
         if key in self._compiled:
             return self._compiled[key], 0.0
         mm, fd = self.mjx_model, self.float_dtype
-        fn = make_batch_fn(mm, controller, servo, n_ticks, key.decimation, record_every, self.stop_check_ticks)
+        fn = make_batch_fn(mm, controller, servo, n_ticks, key.decimation, record_every, self.stop_check_ticks,
+                           key.stop_on_fall)
         bs, rs = self._shardings()
         S = jax.ShapeDtypeStruct
         t = time.perf_counter()
@@ -414,7 +419,8 @@ class MjxBackend(Backend):
     def simulate_batch(self, controller: Controller, plans: Plan, ball_pos, duration: float, *,
                        ball_vel=None, base_linvel=None, ball_place: BallPlacement | None = None,
                        servo: ServoParams | None = None, chunk_size: int | None = None,
-                       record_every: int = 0, early_stop: bool | None = None) -> BatchResult:
+                       record_every: int = 0, early_stop: bool | None = None,
+                       stop_on_fall: bool = True) -> BatchResult:
         """Run every trial of `plans` (a Plan whose leaves have a leading batch dim,
         see stack_plans) for `duration` s in the closed loop, `chunk_size` trials per
         device call (all devices together; default: all), rounded up to a multiple of
@@ -433,7 +439,10 @@ class MjxBackend(Backend):
         early_stop (default: the backend's): a trial ends when its ball rests after
         ball_place.rest_after, and a device stops when all its trials are done (the
         results do not change: finished trials are frozen); off: every trial and device
-        runs the horizon, as if every rest_after were inf."""
+        runs the horizon, as if every rest_after were inf. stop_on_fall: a fall ends the
+        trial (kickbench.sim.simulate's default, the walking benchmarks); off (kick trials,
+        as kickbench.kick_trial), the fall is recorded and the trial goes on until its ball
+        rests or the horizon."""
         import jax
         if self.mjx_model is None:
             raise RuntimeError("MjxBackend.simulate_batch: call build(scene) first")
@@ -459,7 +468,7 @@ class MjxBackend(Backend):
         place = BallPlacement.never(n, fd) if ball_place is None else ball_place.arrays(n, fd)
         if not early_stop:
             place = place._replace(rest_after=np.full(n, np.inf, fd))
-        exe, compile_s = self.compile_batch(controller, chunk, n_ticks, plan_size, servo, record_every)
+        exe, compile_s = self.compile_batch(controller, chunk, n_ticks, plan_size, servo, record_every, stop_on_fall)
         bs, rs = self._shardings()
         stop = jax.device_put(np.bool_(early_stop), rs)
         outs, ticks = [], []
@@ -491,7 +500,7 @@ class MjxBackend(Backend):
             unreachable_ticks=res.unreachable_ticks, ball_placed=res.ball_placed,
             ball_place_time=res.ball_place_time, record_t=rec_t, ball_traj=res.ball_traj,
             kick=dict(res.kick), trunk_traj=res.trunk_traj, body_names=mm.body_names,
-            ball_rest_since=res.rest_since, ball_rested=res.rested, ticks_run=np.concatenate(ticks),
+            ball_moved=res.moved, ball_rest_since=res.rest_since, ball_rested=res.rested, ticks_run=np.concatenate(ticks),
             compile_time=compile_s, run_time=run_s, n_ticks=n_ticks,
             decimation=self._decimation(controller), chunk_size=chunk, n_devices=nd, settings=self.settings())
 

@@ -11,12 +11,14 @@ size, devices) shape over a typed carry::
             servo_torque(jnp, ...) -> qfrc_applied       (core.servo)
             rolling_resistance(jnp, ...) -> xfrc_applied  (core.turf, ball body)
             mjx.step
-          physical sanity (core.sanity), fall check, per-trial `Outcome` update
-          the rest rule (core.kick_metrics.rest_since), ball placement
+          physical sanity (core.sanity), per-trial `Outcome` update
+          the trial's rules (core.trial_rules.after_tick: fall, moved, rest, end), ball placement
 
 which is exactly the loop of kickbench.sim.simulate, with the torques and the turf
-wrench computed at every physics step. A trial that falls (trunk origin z <
-FALL_HEIGHT or tilt > FALL_TILT, checked after every tick like the CPU loop) or
+wrench computed at every physics step. A fall (core.sanity.fallen, checked after
+every tick like the CPU loop) is recorded with its time; with `stop_on_fall` (walking
+benchmarks, as kickbench.sim.simulate's) it also ends the trial, without (kick trials,
+as kickbench.kick_trial) the trial goes on until its ball rests. A trial that
 leaves the physical bounds (core.sanity: a non-finite state, a joint faster than
 JOINT_SPEED_MAX, the ball or its spin surface speed faster than BALL_SPEED_MAX, a
 robot body's centre of mass faster than BODY_SPEED_MAX; checked on the initial
@@ -25,10 +27,10 @@ simulating (vmap lanes cannot stop), but its outcome is frozen at that tick, as 
 the CPU loop had stopped there (``stop_on_fall=True``); the failed check is
 recorded as `Outcome.diverge_code` (a core.sanity code), `diverge_value` (the
 offending speed) and `diverge_index` (the joint or body, see `Outcome`). A kick
-trial whose ball has rested (core.kick_metrics.ball_rested: below REST_SPEED on
+trial whose ball has rested (core.trial_rules.ball_rested: below REST_SPEED on
 the ground for REST_TIME) at a tick from `Placement.rest_after` on (the end of its
 walk) ends there the same way, as kickbench.kick_trial's on_tick stops the CPU
-trial. The while loop ends when every trial of the device's slice is done, so a
+trial: the same core.trial_rules.after_tick decides both. The while loop ends when every trial of the device's slice is done, so a
 batch costs the ticks of its slowest trial, rounded up to a chunk.
 
 The kick metrics (core.kick_metrics) are evaluated inside the physics sub-step scan
@@ -37,13 +39,12 @@ tick that `kick_metrics.fine` asks for, once per tick otherwise).
 """
 from __future__ import annotations
 
-import math
 from typing import Any, Callable, NamedTuple
 
 import numpy as np
 
 from ..core import kick_metrics as km
-from ..core import sanity, turf
+from ..core import sanity, trial_rules, turf
 from ..core.controller import Controller, CtrlState, Obs
 from ..core.gait import KICK_PARAMS, Plan
 from ..core.kinematics import quat_to_mat
@@ -59,7 +60,7 @@ class Placement(NamedTuple):
     `time`, the ball is put at rest at `offset` (forward, left in the heading frame of
     `yaw`) from the measured foot tip of leg `side`; the kick metrics sample until
     `window_end`. time = inf: never. The trial ends when its ball rests after
-    `rest_after` (inf: it runs to the horizon unless it falls or diverges)."""
+    `rest_after` (inf: it runs to the horizon unless it diverges, or falls with stop_on_fall)."""
 
     time: Any  # () s
     side: Any  # () int32, 0 left / 1 right
@@ -67,7 +68,7 @@ class Placement(NamedTuple):
     yaw: Any  # () rad
     window_end: Any  # () s
     rest_after: Any  # () s: the trial ends at the first tick from this time on where its ball has
-    #                  rested (kick_metrics.ball_rested; kick trials: the end of the walk); inf: never
+    #                  rested (trial_rules.ball_rested; kick trials: the end of the walk); inf: never
 
 
 class Outcome(NamedTuple):
@@ -76,7 +77,7 @@ class Outcome(NamedTuple):
     divergence / rest tick: trunk_final, trunk_quat_final, ball_final, ball_final_speed,
     ball_max_speed(_time), ball_touch*, kick, rest_since, sim_time."""
 
-    done: Any  # bool: fell, diverged or rested (the outcome is frozen)
+    done: Any  # bool: diverged, rested, or fell with stop_on_fall (the outcome is frozen)
     fell: Any
     fall_time: Any  # nan if not fallen
     diverged: Any  # bool: a core.sanity check failed
@@ -100,7 +101,8 @@ class Outcome(NamedTuple):
     ball_place_time: Any  # nan if not placed
     unreachable_ticks: Any  # int32: ticks where the leg IK target was out of reach
     kick: Any  # km.KickMetrics (the summary dict in the batch function's result)
-    rest_since: Any  # kick_metrics.rest_since at the last tick that counted (nan: the ball was moving)
+    moved: Any  # bool: trial_rules.TrialTicks.moved (the placed ball was faster than TOUCH_SPEED at a tick)
+    rest_since: Any  # trial_rules.rest_since at the last tick that counted (nan: the ball was moving)
     rested: Any  # bool: the trial ended because its ball rested after Placement.rest_after
     ball_traj: Any = None  # (R, 3), not frozen; None unless recording
     trunk_traj: Any = None  # (R, 3)
@@ -211,7 +213,7 @@ def body_velocities(mm: MjxModel, d):
 
 
 def make_batch_fn(mm: MjxModel, controller: Controller, servo: ServoParams, n_ticks: int,
-                  decimation: int, record_every: int, stop_ticks: int) -> Callable:
+                  decimation: int, record_every: int, stop_ticks: int, stop_on_fall: bool = True) -> Callable:
     """One jitted program over the mesh of `mm` (mm.mesh: the devices, axis AXIS):
     (mx, dx0, plan, qpos0, qvel0, place: Placement, early_stop) -> (Outcome, ticks).
 
@@ -220,8 +222,8 @@ def make_batch_fn(mm: MjxModel, controller: Controller, servo: ServoParams, n_ti
     are replicated. Each device runs its shard (`shard_map`, no collectives): the
     control ticks in chunks of `stop_ticks` (a lax.scan) inside a lax.while_loop
     that ends after the horizon (`n_ticks`) or, when `early_stop`, as soon as every
-    trial of the shard is done (fell, diverged, or its ball rested after
-    place.rest_after: kick_metrics.ball_rested). `ticks` (one per device) is how
+    trial of the shard is done (diverged, its ball rested after place.rest_after:
+    trial_rules.after_tick, or fell when `stop_on_fall`). `ticks` (one per device) is how
     many ticks that device ran. Outcome's `kick` is the kick_metrics.summary dict;
     `record_every` > 0 records ball and trunk positions every that many ticks
     (ball_traj, trunk_traj; nan after the shard stopped)."""
@@ -235,7 +237,6 @@ def make_batch_fn(mm: MjxModel, controller: Controller, servo: ServoParams, n_ti
     rq, rd, bq, bd = mm.root_q, mm.root_d, mm.ball_q, mm.ball_d
     qadr = mm.qadr
     radius = mm.scene.ball.radius
-    cos_tilt = math.cos(sanity.FALL_TILT)
     n_rec = n_ticks // record_every + 1 if record_every > 0 else 0
     legs = [np.array([qadr[JOINT_NAMES.index(f"{p}_{j}")] for j in LEG_JOINTS]) for p in "lr"]
     K = max(1, min(int(stop_ticks), n_ticks))
@@ -277,7 +278,7 @@ def make_batch_fn(mm: MjxModel, controller: Controller, servo: ServoParams, n_ti
             ball_placed=jnp.asarray(False), ball_place_time=nan,
             unreachable_ticks=jnp.asarray(0, jnp.int32),
             kick=km.init(jnp, place.side, radius, -jnp.inf, qpos0[bq:bq + 3]),  # inactive until placed
-            rest_since=nan, rested=jnp.asarray(False),
+            moved=jnp.asarray(False), rest_since=nan, rested=jnp.asarray(False),
             ball_traj=jnp.full((n_rec, 3), jnp.nan, fdt).at[0].set(qpos0[bq:bq + 3]) if n_rec else None,
             trunk_traj=jnp.full((n_rec, 3), jnp.nan, fdt).at[0].set(qpos0[rq:rq + 3]) if n_rec else None,
         )
@@ -326,16 +327,20 @@ def make_batch_fn(mm: MjxModel, controller: Controller, servo: ServoParams, n_ti
 
         base = d.qpos[rq:rq + 3]
         quat = d.qpos[rq + 3:rq + 7]
-        cz = 1.0 - 2.0 * (quat[1] ** 2 + quat[2] ** 2)  # cos(tilt), as sim.trunk_tilt
         code, value, index = sanity_check(mm, d.qpos, d.qvel, body_velocities(mm, d))
         div_now = alive & (code != sanity.OK)
         ok = alive & ~div_now  # this tick's state counts
-        fall_now = ok & ((base[2] < sanity.FALL_HEIGHT) | (cz < cos_tilt))
+        # The trial's rules on this tick's state (core.trial_rules, as kick_trial's on_tick):
+        # the fall; from the tick after the placement, the ball's motion and rest window; the
+        # end of the trial once its ball has rested after rest_after (frozen from the next tick).
+        before = trial_rules.TrialTicks(out.fell, out.fall_time, out.moved, out.rest_since, out.rested)
+        ticks = select(ok, trial_rules.after_tick(jnp, before, t_now, base, quat, d.qpos[bq:bq + 3], d.qvel[bd:bd + 3],
+                                                  radius, place.rest_after, out.ball_placed), before)
         sel = lambda new, old: jnp.where(ok, new, old)  # noqa: E731
         new = out._replace(
-            done=out.done | div_now | fall_now,
-            fell=out.fell | fall_now,
-            fall_time=jnp.where(fall_now, t_now, out.fall_time),
+            done=out.done | div_now | ticks.ended | (ticks.fell if stop_on_fall else False),
+            fell=ticks.fell, fall_time=ticks.fall_time, moved=ticks.moved, rest_since=ticks.rest_since,
+            rested=ticks.ended,
             diverged=out.diverged | div_now,
             diverge_time=jnp.where(div_now, t_now, out.diverge_time),
             diverge_code=jnp.where(div_now, code, out.diverge_code),
@@ -356,20 +361,13 @@ def make_batch_fn(mm: MjxModel, controller: Controller, servo: ServoParams, n_ti
         # Ball placement (kick trials): after this tick, like an on_tick hook
         # calling place_ball, at rest, offset (forward, left) in the heading
         # frame from the measured foot tip; the ball's outcomes restart there.
-        now = ok & ~out.ball_placed & (t_now >= place.time)
-        # The rest rule (kick_metrics.rest_since) on this tick's state, as kick_trial's on_tick:
-        # not at the placement tick (on_tick places the ball and returns there); the trial
-        # ends (done, frozen from the next tick) when its ball has rested after rest_after.
-        since = km.rest_since(jnp, out.rest_since, t_now, d.qpos[bq:bq + 3], d.qvel[bd:bd + 3], radius)
-        upd = ok & ~now
-        rested = upd & (t_now >= place.rest_after) & km.ball_rested(jnp, since, t_now)
-        new = new._replace(rest_since=jnp.where(upd, since, out.rest_since), rested=out.rested | rested,
-                           done=new.done | rested)
+        now = ok & trial_rules.places_now(jnp, out.ball_placed, t_now, place.time)
         tip = foot_tip(d.qpos, place.side)
         fwd = jnp.stack([jnp.cos(place.yaw), jnp.sin(place.yaw)])
         left = jnp.stack([-fwd[1], fwd[0]])
-        xy = tip[:2] + fwd * place.offset[0] + left * place.offset[1]
-        bpos = jnp.stack([xy[0], xy[1], jnp.asarray(radius, fdt)])
+        # the heading-frame offset in the world (exactly the offset itself at yaw 0, as
+        # kickbench.batch_kicks passes trial_rules.placement_offset), added as the CPU loop adds it
+        bpos = trial_rules.place_ball(jnp, tip, fwd * place.offset[0] + left * place.offset[1], radius)
         qpos = d.qpos.at[bq:bq + 3].set(jnp.where(now, bpos, d.qpos[bq:bq + 3]))
         qpos = qpos.at[bq + 3:bq + 7].set(jnp.where(now, jnp.asarray([1.0, 0.0, 0.0, 0.0], fdt),
                                                     d.qpos[bq + 3:bq + 7]))

@@ -26,6 +26,7 @@ import numpy as np
 from .gait import LEFT, RIGHT
 from .kinematics import hip_point, quat_to_mat, rot_x, rot_y, rot_z
 from .robot import ADULT135, ANKLE_TO_SOLE, FOOT_HEIGHT, FOOT_TIP_X, SHANK, THIGH
+from .trial_rules import TIME_EPS
 from .turf import CONTACT_SLACK
 from .xputil import clip, fclip, fmax, fmin
 
@@ -35,8 +36,6 @@ SLIP_TOL = 0.05  # m/s: contact-point slip below this, on the ground: the ball r
 REACH = 1.0  # m from the foot tip: the leg cannot touch the ball again in this kick
 NEAR = 0.06  # m of clearance between ball and leg below which every physics step is sampled
 WINDOW_AFTER = 1.0  # s after the kick step ends that the accumulator keeps sampling
-REST_SPEED = 0.02  # m/s: the ball is at rest below this ...
-REST_TIME = 0.25  # s ... for this long, on the ground (rest_since, rested)
 
 # The kicking leg's collision geoms, from the description (both legs are the same).
 _FOOT, _SHANK = ADULT135.link("r_foot").geoms[0], ADULT135.link("r_shank").geoms[0]
@@ -160,13 +159,13 @@ def init(xp, side, radius, t_end, like):
 
 def update(xp, s: KickMetrics, x: Sample) -> KickMetrics:
     """The accumulator after sample `x` (samples after t_end or once done change nothing)."""
-    active = (x.t <= s.t_end) & ~s.done
+    active = (x.t <= s.t_end + TIME_EPS) & ~s.done
     if xp is np and not active:  # numpy only: skip the kinematics
         return s
     gap, tip = foot_ball_gap(xp, x.base_pos, x.base_quat, x.leg_q, s.side, x.ball_pos)
     clearance = gap - s.radius
     touch = clearance < TOUCH_TOL
-    apart = x.t - s.last_touch_t >= SEPARATION  # out of contact long enough since the last touch
+    apart = x.t - s.last_touch_t >= SEPARATION - TIME_EPS  # out of contact long enough since the last touch
     tip_speed = _norm(xp, tip - s.prev_tip) / (fmax if xp is np else xp.maximum)(x.t - s.prev_t, 1e-9)
     new = touch & ~s.touching & apart
     first = new & (s.contacts == 0)
@@ -230,31 +229,4 @@ def summary(xp, s: KickMetrics) -> dict:
         rolling_speed=s.rolling_speed, first_contact_time=s.first_contact_t)
 
 
-# --------------------------------------------------------------------------- the rest rule
-# One definition of "the ball is at rest" for the CPU trial (kickbench.kick_trial, once per
-# control tick) and the MJX loop (backends/mjx_loop.py, once per tick, per trial): the ball
-# slower than REST_SPEED with its centre within CONTACT_SLACK of resting on the ground, for
-# REST_TIME in a row. A kick trial ends at the first tick at or after the end of its walk
-# where the ball has rested (ball_rested); its row's ball_at_rest is ball_at_rest.
-def rest_since(xp, since, t, ball_pos, ball_vel, radius):
-    """The time since which the ball has been still, after the observation at time `t`
-    (ball centre `ball_pos`, velocity `ball_vel`): `since` if it was still already, `t` if
-    it has just become still, nan if it is moving or off the ground. `since` is nan when
-    the ball was not still at the previous tick."""
-    still = (xp.sqrt(ball_vel @ ball_vel) < REST_SPEED) & (ball_pos[2] <= radius + CONTACT_SLACK)
-    return xp.where(still, xp.where(xp.isnan(since), t, since), np.nan)
-
-
-def ball_rested(xp, since, t):
-    """The ball has been still (rest_since) for REST_TIME at time `t` (False for nan)."""
-    return t - since >= REST_TIME
-
-
-def ball_at_rest(xp, t, walk_end, since):
-    """A row's ball_at_rest: the trial ran past its walk (`walk_end`) and the ball was still
-    at its last observation (`since` = rest_since then, not nan)."""
-    return (t >= walk_end) & ~xp.isnan(since)
-
-
-__all__ = ["KickMetrics", "REST_SPEED", "REST_TIME", "Sample", "ball_at_rest", "ball_rested", "fine", "foot_ball_gap",
-           "init", "rest_since", "summary", "touching", "update"]
+__all__ = ["KickMetrics", "Sample", "fine", "foot_ball_gap", "init", "summary", "touching", "update"]

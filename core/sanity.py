@@ -12,6 +12,7 @@ import math
 
 FALL_HEIGHT = 0.5  # trunk origin below this: fallen
 FALL_TILT = math.radians(45.0)  # trunk tilted more than this: fallen
+_COS_FALL_TILT = math.cos(FALL_TILT)
 
 BALL_SPEED_MAX = 40.0  # m/s: nothing in this benchmark legitimately comes near it (the hardest
 #   kicks launch the ball below 10 m/s; a professional's shot is about 35 m/s). Also bounds the
@@ -33,6 +34,13 @@ BALL_SPIN = 4  # the ball's spin surface speed |omega| r above BALL_SPEED_MAX
 BODY_SPEED = 5  # a robot body's centre of mass faster than BODY_SPEED_MAX (or non-finite)
 CODE_NAMES = {OK: "ok", NON_FINITE: "non_finite", JOINT_SPEED: "joint_speed", BALL_SPEED: "ball_speed",
               BALL_SPIN: "ball_spin", BODY_SPEED: "body_speed"}
+
+
+def fallen(xp, base_pos, base_quat):
+    """The robot has fallen: its trunk origin below FALL_HEIGHT or its z axis tilted more
+    than FALL_TILT from the vertical (base_quat w, x, y, z; the z axis's vertical
+    component is 1 - 2 (x^2 + y^2)). The one fall rule of every engine and loop."""
+    return (base_pos[2] < FALL_HEIGHT) | (1.0 - 2.0 * (base_quat[1] ** 2 + base_quat[2] ** 2) < _COS_FALL_TILT)
 
 
 def describe(code: int, t: float, value: float = math.nan, name: str = "") -> str:

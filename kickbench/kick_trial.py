@@ -9,7 +9,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .core import kick_metrics as km
-from .core import kicks
+from .core import kicks, trial_rules
 from .core.controller import Controller
 from .core.kick_plan import derive_directional, derive_max_impulse, inward_room, kick_beta, outward, strike_point
 from .core.gait import LEFT, RIGHT, Plan, plan_steps, smoothstep5
@@ -18,13 +18,11 @@ from .core.robot import (ANKLE_TO_SOLE, FOOT_HEIGHT, FOOT_LENGTH, FOOT_TIP_X, FO
                          LEG_JOINTS)
 from .core.xputil import clip
 from .kick_scenario import KickApproach, KickGait, Placements
-from .results import NAN, TrialRow
+from .results import NAN
 from .scenario import Scenario
 from .sim import simulate
+from .trial_rows import KickOutcome, kick_row
 from .trials import controller_for
-
-REST_SPEED, REST_TIME = km.REST_SPEED, km.REST_TIME  # the rest rule (kick_metrics.rest_since), as on MJX
-TOUCH_SPEED = 0.05  # m/s: the ball only moves when the robot touches it
 
 
 def placement_values(sc: Scenario, index: int) -> tuple[float, float, float]:
@@ -215,23 +213,25 @@ def impact_centring_wait(mi: kicks.MaxImpulseKick, kick_step_hz: float) -> float
 def ball_towards_target(strike_w: np.ndarray, su: KickSetup, radius: float) -> np.ndarray:
     """Ball centre x_b from the foot's strike point along the target direction (turned by
     the approach angle), `lateral` beside that line, plus the trial's placement noise: the
-    omnidirectional kicks' ball_in_front."""
-    fwd = np.array([math.cos(su.target_yaw), math.sin(su.target_yaw)])
-    left = np.array([-fwd[1], fwd[0]])
-    xy = strike_w[:2] + fwd * su.x_b * math.cos(su.angle) + left * (su.x_b * math.sin(su.angle) + su.lateral) + su.noise
-    return np.array([xy[0], xy[1], radius])
+    omnidirectional kicks' ball_in_front (core.trial_rules.placement_offset)."""
+    off = trial_rules.placement_offset(su.target_yaw, su.x_b, su.angle, su.lateral, su.noise)
+    return trial_rules.place_ball(np, np.asarray(strike_w, float), off, radius)
 
 
 PARKED_BALL = (30.0, 30.0, 0.11)  # where the ball waits until the kick step begins
 
 
+def ball_offset(su: "KickSetup") -> np.ndarray:
+    """World (x, y) of the ball from the kicking foot's measured tip: x_b ahead along the
+    planned heading turned by the approach angle, `lateral` beside it, plus the trial's
+    placement noise (core.trial_rules.placement_offset; the batching loop adds the same
+    offset to its measured tip)."""
+    return trial_rules.placement_offset(su.heading, su.x_b, su.angle, su.lateral, su.noise)
+
+
 def ball_in_front(tip_w: np.ndarray, su: "KickSetup", radius: float) -> np.ndarray:
-    """Ball centre x_b ahead of the foot tip (along the planned heading, turned by
-    the approach angle), `lateral` beside it, plus the trial's placement noise."""
-    fwd = np.array([math.cos(su.heading), math.sin(su.heading)])
-    left = np.array([-fwd[1], fwd[0]])
-    xy = tip_w[:2] + fwd * su.x_b * math.cos(su.angle) + left * (su.x_b * math.sin(su.angle) + su.lateral) + su.noise
-    return np.array([xy[0], xy[1], radius])
+    """Ball centre ball_offset from the measured foot tip `tip_w`, on the ground."""
+    return trial_rules.place_ball(np, np.asarray(tip_w, float), ball_offset(su), radius)
 
 
 def _leg(side: int):
@@ -322,6 +322,12 @@ def kick_window_end(su: KickSetup) -> float:
     return float(su.plan.t0[su.kick_step] + su.step_duration) + km.WINDOW_AFTER
 
 
+def walk_end_time(sc: Scenario, su: KickSetup) -> float:
+    """End of the walk after the kick step: from then on the trial ends when its ball
+    rests (core.trial_rules.after_tick's rest_after), on every engine."""
+    return float(su.plan.t0[su.kick_step] + su.step_duration) + sc.kick_gait.walk_after_s
+
+
 @dataclass
 class KickTrace:
     """Per-tick series of a kick trial (the ball's rest position, the leg-angle plot, ball
@@ -337,17 +343,18 @@ class KickTrace:
 
 def run_kick(backend, sc: Scenario, kick: KickApproach, placement: int, trial: int, seed: int,
              controller: Controller | None = None, trace: bool = False):
-    """Run one kick trial; returns its TrialRow (and the KickTrace when `trace`)."""
+    """Run one kick trial; returns its TrialRow (and the KickTrace when `trace`). The trial's
+    rules (placement, fall, moved, rest, end) are core.trial_rules', the metrics
+    core.kick_metrics', as in the batching loop (backends/mjx_loop.py)."""
     controller = controller or controller_for(sc)
-    kg: KickGait = sc.kick_gait
     su = setup_kick(sc, kick, controller, placement, seed)
     kick_end = float(su.plan.t0[su.kick_step] + su.step_duration)
-    walk_end = kick_end + kg.walk_after_s
+    walk_end = walk_end_time(sc, su)
     tr = KickTrace([], [], [], [], [], [])
     lever = controller.config.hip_height - sc.ball.radius
-    fwd = np.array([math.cos(su.heading), math.sin(su.heading), 0.0])
-    state = {"rest_since": NAN, "touched": False, "placed": False, "metrics": None, "feet_gap": math.inf,
-             "yaw_at_kick": NAN}
+    radius = sc.ball.radius
+    state = {"ticks": trial_rules.init_ticks(np, np.float64(0.0)), "placed": False, "metrics": None,
+             "feet_gap": math.inf, "yaw_at_kick": NAN}
     t_place = float(su.plan.t0[su.kick_step])
     legs = _leg(su.side)
 
@@ -362,20 +369,24 @@ def run_kick(backend, sc: Scenario, kick: KickApproach, placement: int, trial: i
 
     def on_tick(obs, info):
         t = obs.t
+        placing = bool(trial_rules.places_now(np, state["placed"], t, t_place))
+        # the trial's rules on this tick's state; the ball counts from the tick after its placement
+        state["ticks"] = ticks = trial_rules.after_tick(np, state["ticks"], t, obs.base_pos, obs.base_quat, obs.ball_pos,
+                                                        obs.ball_vel, radius, walk_end, state["placed"])
         ankle_w, tip_w = measured_foot(obs, su.side)
-        if not state["placed"] and t >= t_place:
+        if placing:
             # The ball is put x_b ahead of the kicking foot's measured tip when the
             # kick step begins (gait drift would otherwise change x_b trial to trial);
             # a lateral or omnidirectional kick's x_b from its strike point along the target.
             if su.omni:
-                su.ball_pos = ball_towards_target(measured_strike(obs, su.side, su.strike), su, sc.ball.radius)
+                su.ball_pos = ball_towards_target(measured_strike(obs, su.side, su.strike), su, radius)
                 qb = obs.base_quat
                 state["yaw_at_kick"] = math.atan2(2 * (qb[0] * qb[3] + qb[1] * qb[2]), 1 - 2 * (qb[2] ** 2 + qb[3] ** 2))
             else:
-                su.ball_pos = ball_in_front(tip_w, su, sc.ball.radius)
+                su.ball_pos = ball_in_front(tip_w, su, radius)
             backend.place_ball(su.ball_pos)
             state["placed"] = True
-            state["metrics"] = km.init(np, su.side, sc.ball.radius, kick_window_end(su), su.ball_pos)
+            state["metrics"] = km.init(np, su.side, radius, kick_window_end(su), su.ball_pos)
             return False
         if state["placed"] and t <= kick_end:
             state["feet_gap"] = min(state["feet_gap"], feet_gap(obs))
@@ -393,7 +404,6 @@ def run_kick(backend, sc: Scenario, kick: KickApproach, placement: int, trial: i
             p = su.plan.kick_param[su.kick_step]
             if su.mi is not None:
                 th_plan = float(kicks.max_impulse_angle(np, p, tau - p[0])[0])
-            legs = _leg(su.side)
             a_meas, _ = leg_fk(np, obs.joint_q[legs])
             a_ref, _ = leg_fk(np, np.asarray(info["q_ref"])[legs])
             dx, dz = (float(v) for v in info["kick_offset"])
@@ -404,73 +414,19 @@ def run_kick(backend, sc: Scenario, kick: KickApproach, placement: int, trial: i
             th_meas = math.atan2(dx + err[0], lever - (dz + err[2]))
         tr.theta_plan.append(th_plan)
         tr.theta_meas.append(th_meas)
-        speed = float(np.linalg.norm(obs.ball_vel))
-        if speed > TOUCH_SPEED:
-            state["touched"] = True
-        state["rest_since"] = float(km.rest_since(np, state["rest_since"], t, obs.ball_pos, obs.ball_vel,
-                                                  sc.ball.radius))
-        return t >= walk_end and bool(km.ball_rested(np, state["rest_since"], t))
+        return bool(ticks.ended)
 
-    res = simulate(backend, controller, su.plan, kg.timeout_s, ball_pos=PARKED_BALL, stop_on_fall=False,
+    res = simulate(backend, controller, su.plan, sc.kick_gait.timeout_s, ball_pos=PARKED_BALL, stop_on_fall=False,
                    on_tick=on_tick, fine=fine, on_sample=on_sample)
-    row = _row(sc, backend.name, kick, placement, trial, seed, su, res, tr, fwd, state, walk_end)
-    return (row, tr, su) if trace else row
-
-
-def _row(sc, backend_name, kick, placement, trial, seed, su: KickSetup, res, tr: KickTrace, fwd, state, walk_end):
-    ball = np.asarray(tr.ball) if tr.ball else np.zeros((1, 3))
-    disp = ball[-1, :2] - su.ball_pos[:2]
-    dist = float(np.hypot(*disp))
-    # contact: the kicking leg touched the ball (kick metrics' geometric contact) and the
-    # ball moved; ball speed alone also counts the ball settling where it was placed
-    summary = km.summary(np, state["metrics"]) if state["metrics"] is not None else None
-    touched = bool(state["touched"]) and summary is not None and int(summary["ball_contacts"]) > 0
-    if su.omni:  # from the target direction (the heading for a sagittal kick)
-        fwd = np.array([math.cos(su.target_yaw), math.sin(su.target_yaw), 0.0])
-    direction_err = math.degrees(math.atan2(fwd[0] * disp[1] - fwd[1] * disp[0], fwd[:2] @ disp)) if dist > 0.05 else NAN
-    at_rest = km.ball_at_rest(np, res.sim_time, walk_end, state["rest_since"])
+    ticks = state["ticks"]
     start_base = res.start.base_pos if res.start is not None else np.zeros(3)
-    end_base = res.final.base_pos if res.final is not None else start_base
-    mi = su.mi
-    return TrialRow(
-        scenario=sc.name, backend=backend_name, case=kick.name, approach=kick.approach, placement=placement,
-        trial=trial, seed=seed, ok=res.error is None, error=res.error or "", fell=res.fell,
-        fall_time_s=res.fall_time if res.fell else NAN, sim_time_s=res.sim_time, wall_time_s=res.wall_time,
-        real_time_factor=res.real_time_factor, walked_s=float(res.fall_time if res.fell else res.sim_time),
-        distance_travelled_m=float(np.hypot(*(end_base[:2] - start_base[:2]))),
-        ball_x_b_m=su.x_b, ball_lateral_m=su.lateral, ball_angle_rad=su.angle, contact=touched,
-        ball_distance_m=dist if touched else 0.0, ball_at_rest=bool(at_rest), direction_error_deg=direction_err,
-        kick_duration_s=su.t_k, kick_step_hz=1.0 / su.step_duration,
-        omega_k=mi.omega_k if mi else NAN, alpha_k=mi.alpha_k if mi else NAN, theta_k=mi.theta_k if mi else NAN,
-        theta_ext=mi.theta_ext if mi else NAN, knee_gain=mi.knee_gain if mi else NAN,
-        **metric_columns(summary,
-                         planned_foot_speed(su)),
-        **omni_columns(su, summary, state))
-
-
-def omni_columns(su: KickSetup, summary: dict | None, state: dict) -> dict:
-    """The lateral and omnidirectional kicks' columns (filled for every kick): the target
-    direction, the time from the kick command to the first foot-ball contact, the feet's
-    smallest separation in the kick step, the measured heading's error at the kick step
-    and the walk-turn's steps."""
-    first = float(summary["first_contact_time"]) if summary is not None else NAN
-    out = dict(target_direction_deg=math.degrees(su.target_direction), time_to_contact_s=first - su.t_command,
-               min_feet_gap_m=state["feet_gap"] if math.isfinite(state["feet_gap"]) else NAN, turn_steps=su.turn_steps)
-    if su.omni and math.isfinite(state["yaw_at_kick"]):
-        err = state["yaw_at_kick"] - su.heading
-        out["heading_error_deg"] = math.degrees(math.atan2(math.sin(err), math.cos(err)))
-    return out
-
-
-def metric_columns(m: dict | None, planned: float) -> dict:
-    """TrialRow's kick-metric columns from kick_metrics.summary of one trial (CPU and MJX)."""
-    if m is None:
-        return dict(planned_foot_speed_mps=planned)
-    f = {k: float(v) for k, v in m.items()}
-    return dict(
-        planned_foot_speed_mps=planned, launch_speed_mps=f["ball_speed3d_after_contact"],
-        launch_elevation_deg=f["launch_elevation_deg"], peak_foot_speed_mps=f["peak_foot_speed"],
-        foot_speed_at_contact_mps=f["foot_speed_at_contact"], ball_speed_after_contact_mps=f["ball_speed_after_contact"],
-        ball_speed3d_after_contact_mps=f["ball_speed3d_after_contact"],
-        ball_spin_ratio_after_contact=f["ball_spin_ratio_after_contact"], ball_contacts=int(m["ball_contacts"]),
-        rolling_speed_mps=f["rolling_speed"], first_contact_time_s=f["first_contact_time"])
+    outcome = KickOutcome(
+        error=res.error or "", fell=bool(ticks.fell), fall_time=float(ticks.fall_time), sim_time=res.sim_time,
+        wall_time=res.wall_time, trunk_start=start_base,
+        trunk_final=res.final.base_pos if res.final is not None else start_base,
+        ball_start=su.ball_pos, ball_final=tr.ball[-1] if tr.ball else np.zeros(3), moved=bool(ticks.moved),
+        rest_since=float(ticks.rest_since),
+        kick=km.summary(np, state["metrics"]) if state["metrics"] is not None else None,
+        min_feet_gap=state["feet_gap"], yaw_at_kick=state["yaw_at_kick"])
+    row = kick_row(sc, backend.name, kick, placement, trial, seed, su, walk_end, planned_foot_speed(su), outcome)
+    return (row, tr, su) if trace else row

@@ -16,6 +16,7 @@ from .results import (ResultsError, ResumeInfo, TrialRow, append_row, check_out_
                       git_commit, host_info, kickbench_version, prepare_csv, read_rows, write_run_json)
 from .scenario import Scenario
 from .seeds import trial_seed  # also kickbench.runner.trial_seed, the path tests and tools use
+from .trial_rows import failed_row, stamped
 
 
 @dataclass(frozen=True)
@@ -58,15 +59,10 @@ def _backend(name: str, sc: Scenario):
 def run_cell(sc: Scenario, cell: Cell, stamp: dict | None = None) -> TrialRow:
     """Run one cell in this process, stamped with the engine version and commit.
     Any failure becomes a row with its error."""
-    row = _run_cell(sc, cell)
-    if stamp:
-        row = replace(row, engine_version=stamp.get("engines", {}).get(cell.backend, ""), commit=stamp.get("commit", ""),
-                      scenario_hash=stamp.get("scenario_hash", ""))
-    return row
+    return stamped(_run_cell(sc, cell), stamp, cell.backend)
 
 
 def _run_cell(sc: Scenario, cell: Cell) -> TrialRow:
-    from .results import NAN
     from .trials import run_walk
     names = [w.name for w in sc.walks] + [k.name for k in sc.kicks]
     case_index = names.index(cell.case)
@@ -81,13 +77,12 @@ def _run_cell(sc: Scenario, cell: Cell) -> TrialRow:
         kick = next(k for k in sc.kicks if k.name == cell.case)
         return run_kick(be, sc, kick, cell.placement, cell.trial, seed)
     except Exception as e:  # recorded, the run goes on
-        approach = "walk" if any(w.name == cell.case for w in sc.walks) else \
-            next(k.approach for k in sc.kicks if k.name == cell.case)
-        return TrialRow(scenario=sc.name, backend=cell.backend, case=cell.case, approach=approach,
-                        placement=cell.placement, trial=cell.trial, seed=seed, ok=False,
-                        error=f"{type(e).__name__}: {e}", fell=False, fall_time_s=NAN, sim_time_s=0.0,
-                        wall_time_s=time.perf_counter() - t0, real_time_factor=NAN, walked_s=0.0,
-                        distance_travelled_m=NAN)
+        return failed_row(sc, cell.backend, cell.case, _approach(sc, cell.case), cell.placement, cell.trial, seed,
+                          f"{type(e).__name__}: {e}", time.perf_counter() - t0)
+
+
+def _approach(sc: Scenario, case: str) -> str:
+    return "walk" if any(w.name == case for w in sc.walks) else next(k.approach for k in sc.kicks if k.name == case)
 
 
 def _is_batched(name: str) -> bool:
@@ -200,19 +195,12 @@ def _death(code: int | None) -> str:
 
 
 def _worker_died_row(sc: Scenario, cell: Cell, stamp: dict | None, pid: int, code: int | None) -> TrialRow:
-    from .results import NAN
     names = [w.name for w in sc.walks] + [k.name for k in sc.kicks]
-    approach = "walk" if any(w.name == cell.case for w in sc.walks) else \
-        next(k.approach for k in sc.kicks if k.name == cell.case)
-    return TrialRow(scenario=sc.name, backend=cell.backend, case=cell.case, approach=approach,
-                    placement=cell.placement, trial=cell.trial,
-                    seed=trial_seed(sc, names.index(cell.case), cell.placement, cell.trial), ok=False,
-                    error=f"WorkerDied: worker process {pid} died ({_death(code)}) while running this trial; "
-                          "the pool was restarted and the run went on",
-                    fell=False, fall_time_s=NAN, sim_time_s=0.0, wall_time_s=NAN, real_time_factor=NAN,
-                    walked_s=0.0, distance_travelled_m=NAN,
-                    engine_version=(stamp or {}).get("engines", {}).get(cell.backend, ""),
-                    commit=(stamp or {}).get("commit", ""), scenario_hash=(stamp or {}).get("scenario_hash", ""))
+    seed = trial_seed(sc, names.index(cell.case), cell.placement, cell.trial)
+    error = (f"WorkerDied: worker process {pid} died ({_death(code)}) while running this trial; "
+             "the pool was restarted and the run went on")
+    return stamped(failed_row(sc, cell.backend, cell.case, _approach(sc, cell.case), cell.placement, cell.trial, seed,
+                              error), stamp, cell.backend)
 
 
 def _cluster_failed_row(sc: Scenario, cell: Cell, stamp: dict | None, error: str) -> TrialRow:

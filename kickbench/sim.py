@@ -36,7 +36,8 @@ def trunk_tilt(quat: np.ndarray) -> float:
 
 
 def has_fallen(obs: Observation) -> bool:
-    return bool(obs.base_pos[2] < FALL_HEIGHT or trunk_tilt(obs.base_quat) > FALL_TILT)
+    """core.sanity.fallen, the one fall rule of every loop."""
+    return bool(sanity.fallen(np, obs.base_pos, obs.base_quat))
 
 
 _STATE = ("joint_q", "joint_qd", "base_pos", "base_quat", "base_linvel", "gyro", "ball_pos", "ball_vel",

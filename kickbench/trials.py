@@ -10,9 +10,10 @@ from .core.controller import Controller, ControllerConfig, Feedback
 from .core.gait import GaitConfig, plan_steps
 from .core.robot import ADULT135, JOINT_NAMES, Ball, Robot, Scene, Turf, robot_by_name
 from .core.servo import servo_params
-from .results import NAN, TrialRow
+from .results import TrialRow
 from .scenario import Scenario, Walk
 from .sim import simulate
+from .trial_rows import walk_row
 
 
 def scene_for(sc: Scenario) -> Scene:
@@ -83,12 +84,4 @@ def run_walk(backend, sc: Scenario, walk: Walk, trial: int, seed: int, controlle
     duration = walk.duration_s if walk.duration_s is not None else float(plan.t0[-1] + 0.5)
     # The ball is parked far away: walking trials do not touch it.
     res = simulate(backend, controller, plan, duration, ball_pos=(20.0, 20.0, sc.ball.radius))
-    start = res.start.base_pos if res.start is not None else np.zeros(3)
-    end = res.final.base_pos if res.final is not None else start
-    walked = res.fall_time if res.fell else res.sim_time
-    return TrialRow(
-        scenario=sc.name, backend=backend.name, case=walk.name, approach="walk", placement=0, trial=trial,
-        seed=seed, ok=res.error is None, error=res.error or "", fell=res.fell,
-        fall_time_s=res.fall_time if res.fell else NAN, sim_time_s=res.sim_time, wall_time_s=res.wall_time,
-        real_time_factor=res.real_time_factor, walked_s=float(walked),
-        distance_travelled_m=float(np.hypot(*(end[:2] - start[:2]))))
+    return walk_row(sc, backend.name, walk.name, trial, seed, res)

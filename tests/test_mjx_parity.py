@@ -235,11 +235,10 @@ def test_batched_kick_reproduces_kick_trial_on_the_same_engine():
     tuned kick's distance between 3.0 and 4.5 m on CPU MuJoCo alone (and float32
     rounding differences between the fused batch and the per-step path act the
     same way); compare distributions over placements instead."""
-    import math
     from pathlib import Path
 
     from kickbench.backends.mjx_backend import BallPlacement
-    from kickbench.kick_trial import PARKED_BALL, run_kick, setup_kick
+    from kickbench.kick_trial import PARKED_BALL, ball_offset, run_kick, setup_kick
     from kickbench.scenario import load
     from kickbench.trials import controller_for, scene_for
 
@@ -250,11 +249,10 @@ def test_batched_kick_reproduces_kick_trial_on_the_same_engine():
     be.build(scene)
     row, _, su_run = run_kick(be, sc, k, 0, 0, 9000, controller=ctrl, trace=True)
     su = setup_kick(sc, k, ctrl, 0, 9000, pad_to=24)
-    fwd = np.array([math.cos(su.heading), math.sin(su.heading)])
-    left = np.array([-fwd[1], fwd[0]])
-    off = [su.x_b * math.cos(su.angle) + su.noise @ fwd, su.x_b * math.sin(su.angle) + su.lateral + su.noise @ left]
-    place = BallPlacement(time=[float(su.plan.t0[su.kick_step])], side=[su.side], offset=[off], yaw=[su.heading])
-    res = be.simulate_batch(ctrl, stack_plans([su.plan]), PARKED_BALL, row.sim_time_s, ball_place=place)
+    # the world offset from the measured tip (core.trial_rules.placement_offset), as kickbench.batch_kicks
+    place = BallPlacement(time=[float(su.plan.t0[su.kick_step])], side=[su.side], offset=[ball_offset(su)], yaw=[0.0])
+    res = be.simulate_batch(ctrl, stack_plans([su.plan]), PARKED_BALL, row.sim_time_s, ball_place=place,
+                            stop_on_fall=False)
     assert bool(res.ball_placed[0]) and res.ball_place_time[0] == pytest.approx(place.time[0], abs=0.011)
     np.testing.assert_allclose(res.ball_start[0], su_run.ball_pos, atol=0.002)
     assert row.contact and bool(res.ball_touch[0])

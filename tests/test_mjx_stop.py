@@ -1,5 +1,5 @@
 """MJX early stop (issue 15): a kick trial ends when its ball has rested after its walk, by
-the rest rule the CPU trial uses (core.kick_metrics.rest_since / ball_rested, called by
+the rest rule the CPU trial uses (core.trial_rules.rest_since / ball_rested, called by
 kickbench.kick_trial and by the scanned loop), and a device's batch stops when all its trials
 are done. The same compiled program with early stop on and off (a runtime flag): the rows
 differ only in what the stop changes (the state at the trial's end), and the frozen values
@@ -10,7 +10,6 @@ with the floor: a little less to compile) and a short walk, to keep it under a m
 cores."""
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, replace
 from pathlib import Path
 
@@ -21,7 +20,7 @@ jax = pytest.importorskip("jax")
 pytest.importorskip("mujoco.mjx")
 
 from kickbench.backends.mjx_backend import MjxBackend, MjxOptions  # noqa: E402
-from kickbench.core import kick_metrics as km  # noqa: E402
+from kickbench.core import trial_rules  # noqa: E402
 from kickbench.runner import Cell, run_batched  # noqa: E402
 
 pytestmark = pytest.mark.engine("mjx")
@@ -31,23 +30,6 @@ HORIZON = 4.0  # s; the trials end at rest at about 2.8 s
 # The columns of the trial's final state (and its timing): what stopping at rest changes.
 STOP_COLUMNS = {"sim_time_s", "walked_s", "distance_travelled_m", "ball_distance_m", "direction_error_deg",
                 "ball_at_rest", "fell", "fall_time_s", "wall_time_s", "real_time_factor"}
-
-
-def test_rest_rule_is_one_definition():
-    """The CPU trial and the MJX loop call the same functions (numpy here)."""
-    from kickbench import kick_trial
-    assert (kick_trial.REST_SPEED, kick_trial.REST_TIME) == (km.REST_SPEED, km.REST_TIME) == (0.02, 0.25)
-    r = 0.11
-    on, still, moving, up = np.array([0, 0, r]), np.zeros(3), np.array([0.03, 0.0, 0.0]), np.array([0, 0, r + 0.01])
-    s = km.rest_since(np, math.nan, 1.00, on, still, r)
-    assert s == 1.00
-    s = km.rest_since(np, s, 1.01, on, still, r)
-    assert s == 1.00 and not km.ball_rested(np, s, 1.24) and km.ball_rested(np, s, 1.25)
-    assert math.isnan(km.rest_since(np, s, 1.02, on, moving, r))  # moving: the window restarts
-    assert math.isnan(km.rest_since(np, s, 1.02, up, still, r))  # in the air
-    assert not km.ball_rested(np, math.nan, 9.0)
-    assert km.ball_at_rest(np, 5.0, 4.0, 3.0) and not km.ball_at_rest(np, 3.9, 4.0, 3.0)
-    assert not km.ball_at_rest(np, 5.0, 4.0, math.nan)
 
 
 @pytest.fixture(scope="module")
@@ -115,7 +97,7 @@ def test_frozen_state_is_the_full_runs_state_at_the_rest_tick(stopped):
         assert res.ball_traj[i, :t + 1].tobytes() == full.ball_traj[i, :t + 1].tobytes()
         assert np.isnan(res.ball_traj[i, t + 1:]).all()
         # rested: still since at least REST_TIME before the stop (float32 tick times), after the walk
-        assert float(res.sim_time[i]) - float(res.ball_rest_since[i]) >= km.REST_TIME - 1e-6
+        assert float(res.sim_time[i]) - float(res.ball_rest_since[i]) >= trial_rules.REST_TIME - 1e-6
     # everything the stop does not touch is bit-identical
     for k in ("ball_start", "trunk_start", "ball_place_time", "ball_first_touch_time", "ball_touch_geoms"):
         assert getattr(res, k).tobytes() == getattr(full, k).tobytes(), k

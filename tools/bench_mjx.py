@@ -118,9 +118,8 @@ class Work:
         self.n = n
         if a.kicks:
             from kickbench.backends.mjx_backend import BallPlacement
-            from kickbench.batch_kicks import ball_offset, walk_end_time
             from kickbench.core.gait import Plan
-            from kickbench.kick_trial import PARKED_BALL, kick_window_end
+            from kickbench.kick_trial import PARKED_BALL, ball_offset, kick_window_end, walk_end_time
             from kickbench.trials import controller_for
             sc, _, _, sus = _kick_setups(a.kicks, n)
             self.ctrl = controller_for(sc)
@@ -128,11 +127,13 @@ class Work:
             self.ball = np.asarray(PARKED_BALL)
             self.place = BallPlacement(time=np.array([float(s.plan.t0[s.kick_step]) for s in sus]),
                                        side=np.array([s.side for s in sus], np.int32),
-                                       offset=np.stack([ball_offset(s)[:2] for s in sus]), yaw=np.zeros(n),
+                                       offset=np.stack([ball_offset(s) for s in sus]), yaw=np.zeros(n),
                                        window_end=np.array([kick_window_end(s) for s in sus]),
                                        rest_after=np.array([walk_end_time(sc, s) for s in sus]))
             self.duration = sc.kick_gait.timeout_s
+            self.stop_on_fall = False  # kick trials go on after a fall (core.trial_rules), as kickbench runs them
         else:
+            self.stop_on_fall = True
             self.ctrl = Controller()
             self.plans = _walk_plans(n)
             self.ball = np.array([3.0, 0.0, 0.11])
@@ -191,7 +192,7 @@ class CacheEvents:
 
 def _compile(be, w: Work, chunk: int, events: CacheEvents) -> dict:
     m = events.mark()
-    exe, secs = be.compile_batch(w.ctrl, chunk, w.n_ticks(), int(w.plans.t0.shape[1]))
+    exe, secs = be.compile_batch(w.ctrl, chunk, w.n_ticks(), int(w.plans.t0.shape[1]), stop_on_fall=w.stop_on_fall)
     out = dict(compile_s=secs, **events.since(m))
     try:
         ma = exe.memory_analysis()
@@ -214,7 +215,7 @@ def _run(be, w: Work, chunk: int, early_stop: bool = True, repeats: int = 1):
     best = None
     for _ in range(max(1, repeats)):
         res = be.simulate_batch(w.ctrl, w.plans, w.ball, w.duration, ball_place=w.place, chunk_size=chunk,
-                                early_stop=early_stop)
+                                early_stop=early_stop, stop_on_fall=w.stop_on_fall)
         if best is None or res.run_time < best.run_time:
             best = res
     return best
