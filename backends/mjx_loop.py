@@ -48,7 +48,7 @@ from ..core import sanity, trial_rules, turf
 from ..core.controller import Controller, CtrlState, Obs
 from ..core.gait import KICK_PARAMS, Plan
 from ..core.kinematics import quat_to_mat
-from ..core.robot import JOINT_NAMES, LEG_JOINTS
+from ..core.robot import leg_joint_indices
 from ..core.servo import ServoParams, actuator_torque, servo_torque
 from .mjx_model import AXIS, MjxModel
 
@@ -238,7 +238,7 @@ def make_batch_fn(mm: MjxModel, controller: Controller, servo: ServoParams, n_ti
     qadr = mm.qadr
     radius = mm.scene.ball.radius
     n_rec = n_ticks // record_every + 1 if record_every > 0 else 0
-    legs = [np.array([qadr[JOINT_NAMES.index(f"{p}_{j}")] for j in LEG_JOINTS]) for p in "lr"]
+    legs = [qadr[leg_joint_indices(side)] for side in ("left", "right")]  # core.gait LEFT, RIGHT
     K = max(1, min(int(stop_ticks), n_ticks))
     n_chunks = -(-n_ticks // K)
 
@@ -251,7 +251,7 @@ def make_batch_fn(mm: MjxModel, controller: Controller, servo: ServoParams, n_ti
 
     def foot_tip(qpos, side):
         """World foot-tip point of leg `side` from the measured base pose and joint
-        angles (as kickbench.kick_trial.measured_foot)."""
+        angles (kick_metrics.leg_geoms, as kickbench.kick_trial's placement)."""
         leg_q = jnp.where(side == 0, qpos[legs[0]], qpos[legs[1]])
         return km.leg_geoms(jnp, qpos[rq:rq + 3], qpos[rq + 3:rq + 7], leg_q, side)[3]
 

@@ -17,10 +17,10 @@ from . import kicks
 from .gait import (GaitConfig, Plan, _foot_rows_np, foot_poses, preview_gains, preview_update, swing_phase,
                    zmp_reference)
 from .kinematics import _leg_ik_np, _rot_z_cs, center_of_mass, hip_point, leg_ik, rot_y, rot_z, standing_ankle
-from .robot import ADULT135, ANKLE_TO_SOLE, FOOT_X_OFFSET, HIP_DROP, JOINT_NAMES, LEG_JOINTS, SHANK, THIGH, Robot
+from .robot import ADULT135, ANKLE_TO_SOLE, FOOT_X_OFFSET, HIP_DROP, JOINT_NAMES, SHANK, THIGH, Robot, leg_joint_indices
 
 N_JOINTS = len(JOINT_NAMES)
-_LEG = {side: np.array([JOINT_NAMES.index(f"{side[0]}_{j}") for j in LEG_JOINTS]) for side in ("left", "right")}
+_LEG = {side: leg_joint_indices(side) for side in ("left", "right")}
 _HIP = {side: hip_point(side) for side in ("left", "right")}
 _LEG_LIST = {side: idx.tolist() for side, idx in _LEG.items()}
 _ARMS = {n: JOINT_NAMES.index(n) for n in JOINT_NAMES if not any(k in n for k in ("hip", "knee", "ankle"))}

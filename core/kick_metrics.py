@@ -46,7 +46,7 @@ FOOT_CENTRE = np.asarray(_FOOT.pos)  # foot frame (origin at the ankle point)
 FOOT_HALF = np.asarray(_FOOT.size)
 SHANK_ENDS = np.asarray(_SHANK.fromto).reshape(2, 3)  # shank frame (origin at the knee)
 SHANK_RADIUS = float(_SHANK.size[0])
-TIP = np.array([FOOT_TIP_X, 0.0, -ANKLE_TO_SOLE + FOOT_HEIGHT / 2])  # as kick_trial.measured_foot
+TIP = np.array([FOOT_TIP_X, 0.0, -ANKLE_TO_SOLE + FOOT_HEIGHT / 2])  # the foot tip: where the ball is placed from
 HIPS = np.stack([hip_point("left"), hip_point("right")])  # indexed by the side
 assert (LEFT, RIGHT) == (0, 1)
 

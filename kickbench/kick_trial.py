@@ -14,8 +14,7 @@ from .core.controller import Controller
 from .core.kick_plan import derive_directional, derive_max_impulse, inward_room, kick_beta, outward, strike_point
 from .core.gait import LEFT, RIGHT, Plan, plan_steps, smoothstep5
 from .core.kinematics import hip_point, leg_fk, quat_to_mat
-from .core.robot import (ANKLE_TO_SOLE, FOOT_HEIGHT, FOOT_LENGTH, FOOT_TIP_X, FOOT_WIDTH, FOOT_X_OFFSET, JOINT_NAMES,
-                         LEG_JOINTS)
+from .core.robot import ANKLE_TO_SOLE, FOOT_HEIGHT, FOOT_LENGTH, FOOT_WIDTH, FOOT_X_OFFSET, leg_joint_indices
 from .core.xputil import clip
 from .kick_scenario import KickApproach, KickGait, Placements
 from .results import NAN
@@ -234,28 +233,16 @@ def ball_in_front(tip_w: np.ndarray, su: "KickSetup", radius: float) -> np.ndarr
     return trial_rules.place_ball(np, np.asarray(tip_w, float), ball_offset(su), radius)
 
 
-def _leg(side: int):
-    p = "l" if side == LEFT else "r"
-    return np.array([JOINT_NAMES.index(f"{p}_{j}") for j in LEG_JOINTS])
+def _leg(side: int) -> np.ndarray:
+    return leg_joint_indices("left" if side == LEFT else "right")
 
 
-
-
-def measured_foot(obs, side: int):
-    """World ankle point and foot-tip point of the kicking foot, from the measured
-    base pose and joint angles (FK of the description: engine-neutral)."""
-    r_base = quat_to_mat(np, obs.base_quat)
-    ankle, r_foot = leg_fk(np, obs.joint_q[_leg(side)])
-    hip = hip_point("left" if side == LEFT else "right")
-    ankle_w = obs.base_pos + r_base @ (hip + ankle)
-    tip_w = ankle_w + r_base @ r_foot @ np.array([FOOT_TIP_X, 0.0, -ANKLE_TO_SOLE + FOOT_HEIGHT / 2])
-    return ankle_w, tip_w
 
 
 def measured_strike(obs, side: int, strike: np.ndarray) -> np.ndarray:
     """World position of the kicking foot's strike point (foot frame (x, y) from the ankle,
-    at the foot box's mid-height), from the measured base pose and joints: measured_foot's
-    tip for the sagittal strike point."""
+    at the foot box's mid-height), from the measured base pose and joints (for the sagittal
+    strike point, kick_metrics.leg_geoms' tip)."""
     r_base = quat_to_mat(np, obs.base_quat)
     ankle, r_foot = leg_fk(np, obs.joint_q[_leg(side)])
     ankle_w = obs.base_pos + r_base @ (hip_point("left" if side == LEFT else "right") + ankle)
@@ -373,7 +360,8 @@ def run_kick(backend, sc: Scenario, kick: KickApproach, placement: int, trial: i
         # the trial's rules on this tick's state; the ball counts from the tick after its placement
         state["ticks"] = ticks = trial_rules.after_tick(np, state["ticks"], t, obs.base_pos, obs.base_quat, obs.ball_pos,
                                                         obs.ball_vel, radius, walk_end, state["placed"])
-        ankle_w, tip_w = measured_foot(obs, su.side)
+        # the measured foot tip (kick_metrics.leg_geoms, the batching loop's too)
+        tip_w = km.leg_geoms(np, obs.base_pos, obs.base_quat, obs.joint_q[legs], su.side)[3]
         if placing:
             # The ball is put x_b ahead of the kicking foot's measured tip when the
             # kick step begins (gait drift would otherwise change x_b trial to trial);
