@@ -279,6 +279,7 @@ class MjxBackend(Backend):
     batched = True  # the runner batches its kick cells through simulate_batch (kickbench.batch_kicks)
     cases = frozenset({"kick"})  # walks: the batch loop has no walk outcome (distance, drift); CPU backends
     extra = "mjx"
+    impl = "jax"  # mjx.put_model's implementation (backends/warp_backend.py: "warp")
 
     def __init__(self, options: MjxOptions | None = None, device=None, devices=None,
                  stop_check_ticks: int | None = None, early_stop: bool | None = None) -> None:
@@ -328,13 +329,17 @@ class MjxBackend(Backend):
         self.scene = scene
         if not self.devices:  # resolved once (a rebuild keeps them)
             self.devices = resolve_devices(self.device, self._devices_arg)
-        self.mjx_model = build_model(scene, self.options, self.devices)
+        self.mjx_model = build_model(scene, self.options, self.devices, **self._build_kwargs())
         self.device = self.mjx_model.device
         self.chunk_size = self.chunk_per_device * len(self.devices)
         self._compiled.clear()
         self.compile_times.clear()
         self._d = None
         self._single = {}
+
+    def _build_kwargs(self) -> dict[str, Any]:
+        """mjx_model.build_model's implementation arguments (WarpBackend: impl, graph mode)."""
+        return dict(impl=self.impl)
 
     @property
     def model(self):
@@ -403,7 +408,7 @@ class MjxBackend(Backend):
         bs, rs = self._shardings()
         S = jax.ShapeDtypeStruct
         t = time.perf_counter()
-        exe = fn.lower(mm.mx, mm.dx0, plan_spec(batch, plan_size, fd, bs), S((batch, self.model.nq), fd, sharding=bs),
+        exe = fn.lower(mm.mx, mm.batch_data(batch // len(self.devices)), plan_spec(batch, plan_size, fd, bs), S((batch, self.model.nq), fd, sharding=bs),
                        S((batch, self.model.nv), fd, sharding=bs), placement_spec(batch, fd, bs),
                        S((), np.bool_, sharding=rs)).compile()
         dt = time.perf_counter() - t
@@ -462,6 +467,7 @@ class MjxBackend(Backend):
         exe, compile_s = self.compile_batch(controller, chunk, n_ticks, plan_size, servo, record_every)
         bs, rs = self._shardings()
         stop = jax.device_put(np.bool_(early_stop), rs)
+        dx0 = mm.batch_data(chunk // nd)
         outs, ticks = [], []
         run_s = 0.0
         for lo in range(0, n, chunk):
@@ -470,7 +476,7 @@ class MjxBackend(Backend):
                     (Plan(*(x[idx] for x in plans)), qpos[idx], qvel[idx], Placement(*(p[idx] for p in place)))]
             jax.block_until_ready(args)
             t = time.perf_counter()
-            res, dev_ticks = jax.block_until_ready(exe(mm.mx, mm.dx0, *args, stop))
+            res, dev_ticks = jax.block_until_ready(exe(mm.mx, dx0, *args, stop))
             run_s += time.perf_counter() - t
             k = min(chunk, n - lo)
             outs.append(jax.tree_util.tree_map(lambda v: np.asarray(v)[:k], res))

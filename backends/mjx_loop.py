@@ -126,7 +126,9 @@ class SubCarry(NamedTuple):
 
 
 def physics_step_fn(mm: MjxModel, servo: ServoParams) -> Callable:
-    """(mx, d, q_ref) -> (d_next, ball speed after, ball-robot touch (4,) of the step's contacts)."""
+    """(mx, d, q_ref, world=0) -> (d_next, ball speed after, ball-robot touch (4,) of the
+    step's contacts). `world`: for a MuJoCo Warp model (mm.impl "warp"), the trial's world
+    in the call (its lane: the contacts of all the worlds share one pool); ignored by MJX."""
     import jax.numpy as jnp
     from mujoco import mjx
 
@@ -140,7 +142,20 @@ def physics_step_fn(mm: MjxModel, servo: ServoParams) -> Callable:
     amap = None if servo.A is None else tuple(np.asarray(v, mm.float_dtype) for v in servo.map_tuple())
     nv, nbody = mm.model.nv, mm.model.nbody
 
-    def step(mx, d, q_ref):
+    def touches(d, world):
+        """(4,) bool: a penetrating contact of the ball with each touch geom in this step."""
+        if mm.impl == "warp":  # one pool of contacts for every world of the call: this world's, the first nacon
+            w = d._impl
+            g1, g2 = w.contact__geom[:, 0], w.contact__geom[:, 1]
+            pen = (jnp.arange(g1.shape[0]) < w.nacon[0]) & (w.contact__worldid == world) & (w.contact__dist < 0.0)
+        else:
+            c = d._impl.contact
+            g1, g2 = c.geom[:, 0], c.geom[:, 1]
+            pen = c.dist < 0.0
+        other = jnp.where(g1 == ball_geom, g2, jnp.where(g2 == ball_geom, g1, -1))
+        return jnp.stack([jnp.any(pen & (other == g)) for g in touch_geoms])
+
+    def step(mx, d, q_ref, world=0):
         q = d.qpos[qadr]
         qd = d.qvel[dadr]
         if amap is None:
@@ -157,12 +172,7 @@ def physics_step_fn(mm: MjxModel, servo: ServoParams) -> Callable:
         qfrc = jnp.zeros(nv, d.qvel.dtype).at[dadr].set(tau)
         xfrc = jnp.zeros((nbody, 6), d.qvel.dtype).at[bbody].set(jnp.concatenate([f, m]))
         d = mjx.step(mx, d.replace(qfrc_applied=qfrc, xfrc_applied=xfrc))
-        # contacts of this step (computed from the pre-step positions)
-        c = d._impl.contact
-        g1, g2 = c.geom[:, 0], c.geom[:, 1]
-        other = jnp.where(g1 == ball_geom, g2, jnp.where(g2 == ball_geom, g1, -1))
-        pen = c.dist < 0.0
-        touch = jnp.stack([jnp.any(pen & (other == g)) for g in touch_geoms])
+        touch = touches(d, world)  # contacts of this step (computed from the pre-step positions)
         speed = jnp.sqrt(jnp.sum(d.qvel[bd:bd + 3] ** 2))
         return d, speed, touch
 
@@ -309,7 +319,10 @@ def make_batch_fn(mm: MjxModel, controller: Controller, servo: ServoParams, n_ti
         fine = km.fine(jnp, out.kick)
 
         def sub(c: SubCarry, k) -> tuple[SubCarry, None]:
-            d, speed, touch_now = phys(mx, c.d, q_ref)
+            if mm.impl == "warp":  # the trial's world in the call: its lane (contacts are pooled)
+                d, speed, touch_now = phys(mx, c.d, q_ref, jax.lax.axis_index(LANES))
+            else:
+                d, speed, touch_now = phys(mx, c.d, q_ref)
             t_after = t0 + ((k + 1) * h).astype(fdt)
             sampled = km.update(jnp, c.kick, kick_sample(d, t_after, c.kick.side))
             kick = select(fine | (k == decimation - 1), sampled, c.kick)

@@ -3,7 +3,9 @@ imply on the compiled MJCF, and the device model with the indices the loop reads
 (`MjxModel`, made by `build_model`).
 
 The model is built from the same MJCF as the CPU MuJoCo backend (core.mjcf) and
-put on the device with ``mujoco.mjx.put_model(impl="jax")``.
+put on the device with ``mujoco.mjx.put_model(impl="jax")`` (the MJX backend) or
+``impl="warp"`` (MuJoCo Warp through MJX's jax FFI: the warp backend,
+backends/warp_backend.py, docs/warp.md).
 """
 from __future__ import annotations
 
@@ -19,6 +21,7 @@ ROBOT_FLOOR_GEOMS_ALL = "all"
 ROBOT_FLOOR_GEOMS_FEET = "feet"
 FEET = ("l_foot_geom", "r_foot_geom")
 AXIS = "trials"  # the mesh axis the batch is sharded over (one jax device per slice)
+IMPLS = ("jax", "warp")  # mjx.put_model's implementations this module builds
 
 
 @dataclass(frozen=True)
@@ -109,14 +112,32 @@ class MjxModel:
     robot_bodies: np.ndarray  # body ids of the robot (all but the world and the ball)
     robot_roots: np.ndarray  # their root bodies (body_rootid)
     body_names: tuple[str, ...]  # names of robot_bodies
+    impl: str = "jax"  # "jax" (MJX) or "warp" (MuJoCo Warp through MJX's FFI; dx0 is then one world's)
+    warp_sizes: tuple[int, int] = (0, 0)  # warp: (contacts, constraint rows) allocated per world
+
+    def batch_data(self, worlds: int):
+        """Blank data for a batch program of `worlds` trials per device: dx0 for "jax"
+        (vmap broadcasts it); for "warp" data whose contact arrays hold `worlds` x
+        warp_sizes[0] contacts (MuJoCo Warp keeps one contact pool for all the worlds of
+        a call), cached per size, replicated on the mesh's devices."""
+        if self.impl != "warp":
+            return self.dx0
+        cache = self.__dict__.setdefault("_batch_data", {})
+        if worlds not in cache:
+            cache[worlds] = make_warp_data(self, worlds)
+        return cache[worlds]
 
     def settings(self) -> dict[str, Any]:
         """Every MJX setting that differs from / matters versus the CPU reference."""
         import mujoco
         m = self.model
         s = self.options.settings()
+        if self.impl == "warp":
+            ncon, nefc = self.warp_sizes
+        else:
+            ncon, nefc = int(self.dx0._impl.contact.dist.shape[0]), int(self.dx0._impl.efc_J.shape[0])
         s.update(
-            impl="jax",
+            impl=self.impl,
             device=str(self.device),
             devices=int(self.mesh.size),
             dtype=str(self.float_dtype),
@@ -125,8 +146,8 @@ class MjxModel:
             tolerance=float(m.opt.tolerance),
             ls_tolerance=float(m.opt.ls_tolerance),
             disableflags=int(m.opt.disableflags),
-            ncon=int(self.dx0._impl.contact.dist.shape[0]),
-            nefc=int(self.dx0._impl.efc_J.shape[0]),
+            ncon=ncon,
+            nefc=nefc,
             nv=int(m.nv),
         )
         return s
@@ -156,9 +177,37 @@ def compile_model(scene: Scene, options: MjxOptions):
     return m, xml
 
 
-def build_model(scene: Scene, options: MjxOptions, devices=None) -> MjxModel:
+def warp_sizes(m) -> tuple[int, int]:
+    """(contacts, constraint rows) per world for MuJoCo Warp: the most this scene can
+    have, as MJX (impl="jax") allocates them: one contact per colliding geom pair
+    (pairs and filtered pairs, from the jax implementation's static collision list)
+    and their elliptic-cone rows plus every joint limit and friction-loss row. With
+    these bounds no world can overflow, so a trial never depends on its batch."""
+    from mujoco import mjx
+    d = mjx.make_data(m, impl="jax")
+    return int(d._impl.contact.dist.shape[0]), int(d._impl.efc_J.shape[0])
+
+
+def make_warp_data(mm: "MjxModel", worlds: int):
+    """mjx.Data (impl="warp") for batch programs of `worlds` trials per device: the
+    contact pool sized for all of them, replicated on mm.mesh."""
+    import jax
+    from jax.sharding import NamedSharding, PartitionSpec
+    from mujoco import mjx
+    ncon, nefc = mm.warp_sizes
+    d = mjx.make_data(mm.model, device=mm.device, impl="warp", naconmax=max(1, int(worlds)) * ncon, njmax=nefc)
+    return jax.device_put(d, NamedSharding(mm.mesh, PartitionSpec()))
+
+
+def build_model(scene: Scene, options: MjxOptions, devices=None, impl: str = "jax", graph_mode=None) -> MjxModel:
     """Compile `scene` with `options` and put it on every device of `devices` (a
-    sequence of jax devices; default: jax's first), whose mesh shards the batch."""
+    sequence of jax devices; default: jax's first), whose mesh shards the batch, with
+    mjx.put_model's implementation `impl` ("jax": MJX; "warp": MuJoCo Warp, whose
+    dx0 is one world's data: MjxModel.batch_data gives a batch's). graph_mode (warp
+    only): mjx.put_model's CUDA graph mode (a warp.JaxCallableGraphMode; None: MJX's
+    default, WARP on a GPU, JAX on the CPU)."""
+    if impl not in IMPLS:
+        raise ValueError(f"impl must be one of {IMPLS}, got {impl!r}")
     import jax
     import mujoco
     from jax.sharding import Mesh, NamedSharding, PartitionSpec
@@ -174,8 +223,15 @@ def build_model(scene: Scene, options: MjxOptions, devices=None) -> MjxModel:
     devices = tuple(devices) if devices is not None else (jax.devices()[0],)
     mesh = Mesh(np.array(devices), (AXIS,))
     replicated = NamedSharding(mesh, PartitionSpec())
-    mx = mjx.put_model(m, device=devices[0], impl="jax")
-    dx0 = jax.device_put(mjx.make_data(mx), replicated)
+    sizes = (0, 0)
+    if impl == "warp":
+        sizes = warp_sizes(m)
+        mx = mjx.put_model(m, device=devices[0], impl="warp", graph_mode=graph_mode)
+        dx0 = mjx.make_data(m, device=devices[0], impl="warp", naconmax=sizes[0], njmax=sizes[1])
+    else:
+        mx = mjx.put_model(m, device=devices[0], impl="jax")
+        dx0 = mjx.make_data(mx)
+    dx0 = jax.device_put(dx0, replicated)
     mx = jax.device_put(mx, replicated)
     return MjxModel(
         scene=scene, options=options, model=m, xml=xml, mx=mx, dx0=dx0, mesh=mesh, device=devices[0],
@@ -187,4 +243,4 @@ def build_model(scene: Scene, options: MjxOptions, devices=None) -> MjxModel:
         feet=np.array([name2id(G, n) for n in FEET]),
         touch_geoms=np.array([name2id(G, n) for n in BALL_CONTACT_GEOMS]),
         robot_bodies=robot, robot_roots=np.asarray(m.body_rootid[robot]),
-        body_names=tuple(mujoco.mj_id2name(m, B, int(i)) for i in robot))
+        body_names=tuple(mujoco.mj_id2name(m, B, int(i)) for i in robot), impl=impl, warp_sizes=sizes)

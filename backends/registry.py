@@ -16,6 +16,7 @@ BUILTIN = {
     "pybullet": ("kickbench.backends.pybullet_backend:PybulletBackend", "pybullet"),
     "dart": ("kickbench.backends.dart_backend:DartBackend", "dart"),
     "mjx": ("kickbench.backends.mjx_backend:MjxBackend", "mjx"),
+    "warp": ("kickbench.backends.warp_backend:WarpBackend", "warp"),  # MuJoCo Warp through MJX (docs/warp.md)
 }
 
 
