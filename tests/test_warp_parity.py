@@ -68,7 +68,8 @@ def placement_parity(n: int = PARITY_N, jobs: int | None = None) -> dict:
     sc = load(REPO / "scenarios" / "placement_mjx.toml")
     sc = replace(sc, placements=replace(sc.placements, count=n))
     jobs = jobs or max(1, min(16, (os.cpu_count() or 2) - 1))
-    rows = run(sc, ["mujoco", "warp"], 1, jobs, None, progress=False)
+    # CPU MuJoCo first: its worker processes fork before this process starts jax and CUDA
+    rows = run(sc, ["mujoco"], 1, jobs, None, progress=False) + run(sc, ["warp"], 1, 1, None, progress=False)
     out = {}
     for k in sc.kicks:
         per = {b: [r for r in rows if r.backend == b and r.case == k.name] for b in ("mujoco", "warp")}

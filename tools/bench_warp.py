@@ -1,0 +1,230 @@
+"""MJX and MuJoCo Warp side by side: the same closed loop, trials and batch sizes, one process.
+
+    python tools/bench_warp.py --kicks scenarios/placement_mjx.toml --batch 256 1024 4096 --json out.json
+    python tools/bench_warp.py --batch 3 --duration 0.2 --raw-steps 20      # a CPU smoke run (walking)
+
+Per batch size B and engine ("mjx": MjxBackend, impl="jax"; "warp": WarpBackend, MuJoCo
+Warp through MJX's impl="warp"; --engines picks and orders them), on one device:
+- compile: tracing, lowering and XLA compile of the closed loop (backends/mjx_loop.py) in
+  this process, against a fresh persistent compilation cache (or --cache DIR);
+- warm-up (warp, once per process, before its first batch): a 5-tick run of the smallest
+  batch, which builds (or loads from Warp's kernel cache, ~/.cache/warp) MuJoCo Warp's
+  kernels for the device and captures the first CUDA graphs; its compile and run seconds
+  are reported apart, so the timed runs below are steady state;
+- run: B full trials as the runner runs them (kickbench.batch_kicks' placements and rest
+  rule, early stop), trials/s, device steps/s (every lane, frozen ones included, up to the
+  stop) and trial steps/s (each trial's own steps), best of --repeats;
+- raw: jit(vmap(scan(mjx.step))) of the same engine from the same initial states with
+  zero controls, --raw-steps steps, and closed loop / raw;
+- the trials themselves: ball distance mean / SD, contacts, falls, and (two engines) a
+  two-sample KS test between the engines' distances on the same placements.
+Then the ratio warp / mjx of trials/s and steps/s at every B. `--json FILE` writes every
+number, rewritten after each measurement. tools/bench_mjx.py has the rest (warm compile in
+a second process, sharding, CPU MuJoCo).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import bench_mjx as bm  # noqa: E402  (Work, compile and run helpers, the same trials)
+
+ENGINES = ("mjx", "warp")
+
+
+def _args(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--batch", type=int, nargs="+", default=[256, 1024, 4096])
+    p.add_argument("--engines", nargs="+", default=list(ENGINES), choices=ENGINES)
+    p.add_argument("--duration", type=float, default=4.0, help="walking trial length, s (kicks: the scenario's timeout)")
+    p.add_argument("--kicks", default=None, metavar="SCENARIO",
+                   help="full kick trials of the scenario's first max_impulse case (as tools/bench_mjx.py)")
+    p.add_argument("--raw-steps", type=int, default=2000, help="physics steps per raw mjx.step run (0: skip)")
+    p.add_argument("--repeats", type=int, default=1, help="timed repetitions (best is reported)")
+    p.add_argument("--no-warmup", action="store_true", help="skip warp's warm-up run")
+    p.add_argument("--graph-mode", default="auto", help="WarpBackend graph_mode")
+    p.add_argument("--cache", default=None, help="persistent compilation cache folder (default: a fresh temporary one)")
+    p.add_argument("--json", default=None, help="also write the numbers to this file")
+    for k in ("solver", "iterations", "ls_iterations", "integrator", "chunk_size"):
+        p.add_argument("--" + k.replace("_", "-"), default=None, type=int if k in ("iterations", "ls_iterations",
+                                                                                 "chunk_size") else str)
+    p.set_defaults(feet_only=False, devices=None)
+    return p.parse_args(argv)
+
+
+def _backend(a, engine: str):
+    from kickbench.backends.mjx_backend import MjxBackend
+    if engine == "warp":
+        from kickbench.backends.warp_backend import WarpBackend
+        be = WarpBackend(bm._options(a), devices=1, graph_mode=a.graph_mode)
+    else:
+        be = MjxBackend(bm._options(a), devices=1)
+    be.build(bm._scene(a))
+    return be
+
+
+def _raw(be, w, steps: int, repeats: int) -> dict:
+    import jax
+    qpos, qvel = be.initial_batch_state(w.ctrl, w.plans, w.ball)
+    dx0 = be.mjx_model.batch_data(w.n)  # MJX: dx0; warp: the contact pool for w.n worlds
+    fn = be.raw_step_fn(steps)
+    t = time.perf_counter()
+    exe = fn.lower(be.mx, dx0, qpos, qvel).compile()
+    comp = time.perf_counter() - t
+    first = None
+    best = float("inf")
+    for _ in range(max(1, repeats) + 1):  # the first run warms up (warp: its graphs for these buffers)
+        t = time.perf_counter()
+        jax.block_until_ready(exe(be.mx, dx0, qpos, qvel))
+        dt = time.perf_counter() - t
+        if first is None:
+            first = dt
+            continue
+        best = min(best, dt)
+    return dict(compile_s=comp, first_run_s=first, run_s=best, steps_per_s=w.n * steps / best)
+
+
+def _trials(res) -> dict:
+    d = res.ball_distance
+    return dict(distance_mean=float(d.mean()), distance_sd=float(d.std(ddof=1)) if len(d) > 1 else 0.0,
+                contact=int(res.ball_touch.sum()), fell=int(res.fell.sum()), diverged=int(res.diverged.sum()))
+
+
+def main(argv=None) -> int:
+    a = _args(argv)
+    tmp_cache = None
+    if a.cache is None:
+        tmp_cache = a.cache = tempfile.mkdtemp(prefix="kickbench_jax_")
+    os.environ["KICKBENCH_JAX_CACHE"] = a.cache
+    try:
+        return _bench(a)
+    finally:
+        if tmp_cache:
+            shutil.rmtree(tmp_cache, ignore_errors=True)
+
+
+def _bench(a) -> int:
+    import jax
+    import mujoco
+    from scipy import stats
+    out = dict(devices=[str(d) for d in jax.devices()], batches=a.batch, engines=a.engines, settings={}, warmup={},
+               runs=[], raw_steps=a.raw_steps, cache=a.cache)
+
+    def save():
+        if a.json:
+            with open(a.json, "w") as f:
+                json.dump(out, f, indent=2)
+
+    bes = {}
+    for e in a.engines:
+        t = time.perf_counter()
+        bes[e] = _backend(a, e)
+        out["settings"][e] = bes[e].settings()
+        out["settings"][e]["build_s"] = time.perf_counter() - t
+    dev = bes[a.engines[0]].device
+    print(f"kickbench MJX vs MuJoCo Warp: mujoco {mujoco.__version__}, jax {jax.__version__}", flush=True)
+    print(f"device: {dev} ({getattr(dev, 'device_kind', dev.platform)}), jax devices: {jax.devices()}")
+    for e, be in bes.items():
+        print(f"{e}: {be.engine_version()}; settings {json.dumps(out['settings'][e])}", flush=True)
+    w0 = bm.Work(a, 1)
+    print(f"trials: {'kicks of ' + a.kicks if a.kicks else 'walking in place'}, horizon {w0.duration:g} s = "
+          f"{w0.n_ticks()} control ticks x {bes[a.engines[0]]._decimation(w0.ctrl)} physics steps; raw runs "
+          f"{a.raw_steps} steps; compilation cache {a.cache}", flush=True)
+    save()
+
+    if "warp" in bes and not a.no_warmup:
+        be = bes["warp"]
+        w = bm.Work(a, min(a.batch))
+        w.duration = 5 * w.ctrl.config.dt
+        t = time.perf_counter()
+        res = be.simulate_batch(w.ctrl, w.plans, w.ball, w.duration, ball_place=w.place, chunk_size=w.n)
+        out["warmup"] = dict(batch=w.n, ticks=res.n_ticks, compile_s=res.compile_time, run_s=res.run_time,
+                             wall_s=time.perf_counter() - t)
+        print(f"warp warm-up ({w.n} trials, {res.n_ticks} ticks): compile {res.compile_time:.1f} s, first run "
+              f"{res.run_time:.1f} s (MuJoCo Warp's kernels built or loaded for {be.device}, first graphs captured)",
+              flush=True)
+        save()
+
+    for B in a.batch:
+        w = bm.Work(a, B)
+        chunk = bm._chunk(a, B, 1)
+        per = {}
+        for e, be in bes.items():
+            r = dict(batch=B, engine=e)
+            out["runs"].append(r)
+            print(f"\n== batch {B}, {e}", flush=True)
+            t = time.perf_counter()
+            exe, secs = be.compile_batch(w.ctrl, chunk, w.n_ticks(), int(w.plans.t0.shape[1]))
+            r["compile_s"] = secs
+            print(f"  compile: {secs:.1f} s", flush=True)
+            res = bm._run(be, w, chunk, True, a.repeats)
+            s = bm._summary(res, 1)
+            s.update(_trials(res))
+            r["run"] = s
+            per[e] = res
+            print(f"  run: {s['run_s']:.2f} s, {s['trials_per_s']:.1f} trials/s, {bm._fmt(s['device_steps_per_s'])} "
+                  f"device steps/s, {bm._fmt(s['trial_steps_per_s'])} trial steps/s; ran {s['ticks_run_max']} of "
+                  f"{s['n_ticks']} ticks; rested {s['rested']}, fell {s['fell']}, diverged {s['diverged']}; "
+                  f"ball distance {s['distance_mean']:.2f} / {s['distance_sd']:.2f} m, contact {s['contact']}/{B}",
+                  flush=True)
+            save()
+            if a.raw_steps > 0:
+                raw = _raw(be, w, a.raw_steps, a.repeats)
+                raw["ratio"] = s["device_steps_per_s"] / raw["steps_per_s"]
+                r["raw"] = raw
+                print(f"  raw mjx.step ({e}): {bm._fmt(raw['steps_per_s'])} steps/s (compile {raw['compile_s']:.1f} s, "
+                      f"first run {raw['first_run_s']:.2f} s, run {raw['run_s']:.2f} s); closed loop / raw "
+                      f"{raw['ratio']:.2f}", flush=True)
+                save()
+        if len(per) == 2:
+            x, y = (per[e] for e in a.engines)
+            ks = stats.ks_2samp(x.ball_distance, y.ball_distance) if B > 1 else None
+            cmp = dict(batch=B, engines=a.engines,
+                       trials_per_s_ratio=(y.n_trials / y.run_time) / (x.n_trials / x.run_time),
+                       device_steps_per_s_ratio=(y.physics_steps / y.run_time) / (x.physics_steps / x.run_time),
+                       same_falls=int((x.fell == y.fell).sum()), ks_stat=None if ks is None else float(ks.statistic),
+                       ks_p=None if ks is None else float(ks.pvalue))
+            out.setdefault("compare", []).append(cmp)
+            print(f"  {a.engines[1]} / {a.engines[0]}: trials/s x{cmp['trials_per_s_ratio']:.2f}, device steps/s "
+                  f"x{cmp['device_steps_per_s_ratio']:.2f}; same fall outcome in {cmp['same_falls']}/{B} trials"
+                  + ("" if ks is None else f"; ball distances KS {ks.statistic:.3f} (p={ks.pvalue:.3f})"), flush=True)
+            save()
+    _table(out)
+    save()
+    return 0
+
+
+def _table(out: dict) -> None:
+    hdr = (f"{'batch':>6} {'engine':>6} | {'compile s':>9} | {'run s':>7} {'trials/s':>9} {'device steps/s':>14} "
+           f"{'trial steps/s':>13} {'ticks':>11} | {'raw steps/s':>12} {'loop/raw':>8} | {'dist m':>11} {'fell':>4}")
+    print("\n" + hdr)
+    print("-" * len(hdr))
+    for r in out["runs"]:
+        run = r.get("run")
+        if run is None:
+            continue
+        raw = r.get("raw", {})
+        print(f"{r['batch']:>6} {r['engine']:>6} | {r['compile_s']:>9.1f} | {run['run_s']:>7.2f} "
+              f"{run['trials_per_s']:>9.1f} {bm._fmt(run['device_steps_per_s']):>14} "
+              f"{bm._fmt(run['trial_steps_per_s']):>13} {run['ticks_run_max']:>5}/{run['n_ticks']:<5} | "
+              f"{bm._fmt(raw.get('steps_per_s')):>12} {'-' if 'ratio' not in raw else format(raw['ratio'], '.2f'):>8} | "
+              f"{run['distance_mean']:>5.2f}/{run['distance_sd']:<5.2f} {run['fell']:>4}")
+    for c in out.get("compare", []):
+        print(f"batch {c['batch']:>6}: {c['engines'][1]} / {c['engines'][0]} trials/s x{c['trials_per_s_ratio']:.2f}, "
+              f"device steps/s x{c['device_steps_per_s_ratio']:.2f}")
+    if out.get("warmup"):
+        wu = out["warmup"]
+        print(f"warp warm-up: compile {wu['compile_s']:.1f} s + first run {wu['run_s']:.1f} s ({wu['batch']} trials, "
+              f"{wu['ticks']} ticks)")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
