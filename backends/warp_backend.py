@@ -61,6 +61,14 @@ INSTALL_HINT = "pip install 'kickbench[warp]' (warp-lang >= 1.20; MuJoCo Warp co
 QUIET_OVERFLOW = ("ITERATIONS", "LS_ITERATIONS")
 
 
+def quiet_warp(warp) -> None:
+    """No banner and no line per kernel module loaded: warp.config.quiet (warp-lang 1.18),
+    log_level (1.20, where quiet is gone); warnings and errors still print."""
+    warp.config.quiet = True
+    if hasattr(warp, "LOG_WARNING"):
+        warp.config.log_level = warp.LOG_WARNING
+
+
 class WarpBackend(MjxBackend):
     """MjxBackend on MuJoCo Warp: the same options (MjxOptions: solver, iterations,
     line-search iterations, integrator, ...), devices, early stop, chunking and
@@ -100,7 +108,7 @@ class WarpBackend(MjxBackend):
             import warp
         except ImportError as e:
             raise ModuleNotFoundError(f"No module named 'warp' ({INSTALL_HINT})", name="warp") from e
-        warp.config.quiet = True  # no banner on wp.init
+        quiet_warp(warp)
         import jax
         import mujoco.mjx.warp as mjxw
         if not mjxw.WARP_INSTALLED or getattr(mjxw, "mujoco_warp", None) is None:

@@ -43,7 +43,7 @@ GIF_MAX_BYTES = 2 * 1024 * 1024
 MP4_SIZE = (640, 480)
 MP4_FPS = 30
 # Engines drawn from their own re-simulation, the others re-simulated on (and drawn by) MuJoCo.
-RESIMULATE_ON = {"mjx": "mujoco"}
+RESIMULATE_ON = {"mjx": "mujoco", "warp": "mujoco"}
 EGL_HINT = ("kickbench render draws with MuJoCo offscreen through EGL (MUJOCO_GL=egl): it needs libEGL and "
             "a driver (a GPU's, or Mesa's llvmpipe)")
 

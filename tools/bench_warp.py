@@ -123,6 +123,14 @@ def _bench(a) -> int:
             with open(a.json, "w") as f:
                 json.dump(out, f, indent=2)
 
+    if "warp" in a.engines:  # before MJX imports warp: no banner, no line per kernel module
+        try:
+            import warp
+
+            from kickbench.backends.warp_backend import quiet_warp
+            quiet_warp(warp)
+        except ImportError:
+            pass
     bes = {}
     for e in a.engines:
         t = time.perf_counter()
