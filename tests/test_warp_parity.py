@@ -11,7 +11,7 @@ Two parts:
   kernels on a fresh cache), so this is the most CI can afford: about a minute.
 - On a CUDA GPU (`-m gpu`; skipped without one): kick distributions over random ball
   placements (scenarios/placement_mjx.toml, both kicks, KICKBENCH_WARP_PARITY_N placements,
-  default 48), the rows of kickbench.runner.run on "mujoco" and "warp" (the runner's
+  default 64), the rows of kickbench.runner.run on "mujoco" and "warp" (the runner's
   batching path, kickbench.batch_kicks, unchanged). Single kicks are not compared trial by
   trial: on CPU MuJoCo alone 1 mm of ball placement moves a kick between 3.0 and 4.5 m
   (docs/mjx.md), so float32 vs float64 and another solver implementation decorrelate the
@@ -37,7 +37,7 @@ from pathlib import Path
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
-PARITY_N = int(os.environ.get("KICKBENCH_WARP_PARITY_N", "48"))
+PARITY_N = int(os.environ.get("KICKBENCH_WARP_PARITY_N", "64"))
 
 
 def warp_missing() -> str | None:

@@ -50,6 +50,9 @@ def _args(argv=None):
     p.add_argument("--raw-steps", type=int, default=2000, help="physics steps per raw mjx.step run (0: skip)")
     p.add_argument("--repeats", type=int, default=1, help="timed repetitions (best is reported)")
     p.add_argument("--no-warmup", action="store_true", help="skip warp's warm-up run")
+    p.add_argument("--determinism", action="store_true",
+                   help="at the first batch size, run each engine twice and say whether the trials came out "
+                        "bit-identical (MuJoCo Warp assembles contacts and constraint rows with atomics on a GPU)")
     p.add_argument("--graph-mode", default="auto", help="WarpBackend graph_mode")
     p.add_argument("--cache", default=None, help="persistent compilation cache folder (default: a fresh temporary one)")
     p.add_argument("--json", default=None, help="also write the numbers to this file")
@@ -174,6 +177,12 @@ def _bench(a) -> int:
             r["compile_s"] = secs
             print(f"  compile: {secs:.1f} s", flush=True)
             res = bm._run(be, w, chunk, True, a.repeats)
+            if a.determinism and B == a.batch[0]:
+                again = bm._run(be, w, chunk, True, 1)
+                same, dd = bm._same_trials(res, again, B)
+                r["run_to_run"] = dict(identical=same, max_distance_diff=dd)
+                print(f"  run to run: {'bit-identical' if same else 'NOT bit-identical'} (max ball distance "
+                      f"difference {dd:.2e} m)", flush=True)
             s = bm._summary(res, 1)
             s.update(_trials(res))
             r["run"] = s

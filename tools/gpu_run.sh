@@ -9,7 +9,7 @@
 # process, tools/bench_warp.py: full kick trials at batch KB_WARP_BATCH (default 256 1024 4096),
 # compile, Warp's kernel warm-up, trials/s, steps/s, raw steps/s of each engine and the ratio.
 # warp_parity: tests/test_warp_parity.py's GPU comparison, kick distributions of CPU MuJoCo
-# (the machine's cores) and the warp backend over KB_WARP_PARITY_N placements per kick (default 48).
+# (the machine's cores) and the warp backend over KB_WARP_PARITY_N placements per kick (default 64).
 # Both need warp-lang, which travels split (tools/split_wheel.sh; docs/warp.md has the calls):
 # the parts in .whl/parts/ are joined into .whl/ and checked against their sha256 before the install.
 #
@@ -114,11 +114,11 @@ for what in "${@:-all}"; do
     # on demand allocation for both engines: MuJoCo Warp's own scratch memory lives outside jax's pool
     stage warp "${KB_T_WARP:-540}" bash -c "set -o pipefail; XLA_PYTHON_CLIENT_PREALLOCATE=false python3 tools/bench_warp.py \
       --kicks scenarios/placement_mjx.toml --batch ${KB_WARP_BATCH:-256 1024 4096} --raw-steps ${KB_RAW_STEPS:-2000} \
-      --cache '$KICKBENCH_JAX_CACHE' --json '$OUT/bench_warp.json' 2>&1 | tee '$OUT/bench_warp.txt'"
+      --determinism --cache '$KICKBENCH_JAX_CACHE' --json '$OUT/bench_warp.json' 2>&1 | tee '$OUT/bench_warp.txt'"
   fi
   if [[ $what == warp_parity ]]; then
     stage warp_parity "${KB_T_WARP_PARITY:-420}" bash -c "set -o pipefail; XLA_PYTHON_CLIENT_PREALLOCATE=false \
-      KICKBENCH_WARP_PARITY_N=${KB_WARP_PARITY_N:-48} python3 tests/test_warp_parity.py 2>&1 | tee '$OUT/warp_parity.txt'"
+      KICKBENCH_WARP_PARITY_N=${KB_WARP_PARITY_N:-64} python3 tests/test_warp_parity.py 2>&1 | tee '$OUT/warp_parity.txt'"
   fi
   if [[ $what == feet ]]; then
     stage feet "${KB_T_FEET:-300}" bash -c "set -o pipefail; python3 tools/bench_mjx.py --kicks scenarios/placement_mjx.toml \
