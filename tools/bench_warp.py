@@ -16,6 +16,9 @@ Warp through MJX's impl="warp"; --engines picks and orders them), on one device:
   stop) and trial steps/s (each trial's own steps), best of --repeats;
 - raw: jit(vmap(scan(mjx.step))) of the same engine from the same initial states with
   zero controls, --raw-steps steps, and closed loop / raw;
+- (--mjwarp-raw) raw steps of the mujoco-warp release itself, one mujoco_warp.step captured as
+  a CUDA graph and replayed (its testspeed method), beside MJX's copy through the FFI: what a
+  host loop over the release could reach at best;
 - the trials themselves: ball distance mean / SD, contacts, falls, and (two engines) a
   two-sample KS test between the engines' distances on the same placements.
 Then the ratio warp / mjx of trials/s and steps/s at every B. `--json FILE` writes every
@@ -50,6 +53,9 @@ def _args(argv=None):
     p.add_argument("--raw-steps", type=int, default=2000, help="physics steps per raw mjx.step run (0: skip)")
     p.add_argument("--repeats", type=int, default=1, help="timed repetitions (best is reported)")
     p.add_argument("--no-warmup", action="store_true", help="skip warp's warm-up run")
+    p.add_argument("--mjwarp-raw", action="store_true",
+                   help="also time raw steps of the mujoco-warp release (mujoco_warp.step captured as a CUDA graph, "
+                        "zero controls, the same model and initial states), when that package is installed")
     p.add_argument("--determinism", action="store_true",
                    help="at the first batch size, run each engine twice and say whether the trials came out "
                         "bit-identical (MuJoCo Warp assembles contacts and constraint rows with atomics on a GPU)")
@@ -93,6 +99,54 @@ def _raw(be, w, steps: int, repeats: int) -> dict:
             continue
         best = min(best, dt)
     return dict(compile_s=comp, first_run_s=first, run_s=best, steps_per_s=w.n * steps / best)
+
+
+def _mjwarp_raw(be, w, steps: int) -> dict:
+    """Raw steps/s of the mujoco-warp release itself (not MJX's copy): its put_model of the
+    same compiled MjModel, make_data with the same per-world bounds, the same initial
+    states, zero controls, one mujoco_warp.step captured as a CUDA graph (the release's
+    testspeed method) and launched `steps` times; on the CPU the step itself."""
+    from importlib.metadata import version
+
+    import mujoco_warp as mjw
+    import warp as wp
+    ncon, nefc = be.mjx_model.warp_sizes
+    qpos, qvel = be.initial_batch_state(w.ctrl, w.plans, w.ball)
+    dev = "cuda:0" if wp.get_cuda_device_count() else "cpu"
+    with wp.ScopedDevice(dev):
+        m = mjw.put_model(be.model)
+        m.opt.warn_overflow = int(m.opt.warn_overflow) & ~int(mjw.OverflowType.ITERATIONS) \
+            & ~int(mjw.OverflowType.LS_ITERATIONS)
+        d = mjw.make_data(be.model, nworld=w.n, nconmax=ncon, njmax=nefc)
+
+        def reset():
+            wp.copy(d.qpos, wp.array(np.asarray(qpos, np.float32)))
+            wp.copy(d.qvel, wp.array(np.asarray(qvel, np.float32)))
+            wp.synchronize()
+        reset()
+        t = time.perf_counter()
+        mjw.step(m, d)
+        wp.synchronize()
+        first = time.perf_counter() - t
+        capture = 0.0
+        if dev != "cpu":
+            t = time.perf_counter()
+            with wp.ScopedCapture() as cap:
+                mjw.step(m, d)
+            graph = cap.graph
+            capture = time.perf_counter() - t
+            launch = lambda: wp.capture_launch(graph)  # noqa: E731
+        else:
+            launch = lambda: mjw.step(m, d)  # noqa: E731
+        reset()
+        t = time.perf_counter()
+        for _ in range(steps):
+            launch()
+        wp.synchronize()
+        run = time.perf_counter() - t
+        overflow = int(np.bitwise_or.reduce(d.overflow.numpy())) if hasattr(d, "overflow") else None
+    return dict(version=version("mujoco-warp"), device=dev, first_step_s=first, capture_s=capture, run_s=run,
+                steps_per_s=w.n * steps / run, overflow=overflow)
 
 
 def _trials(res) -> dict:
@@ -201,6 +255,21 @@ def _bench(a) -> int:
                       f"first run {raw['first_run_s']:.2f} s, run {raw['run_s']:.2f} s); closed loop / raw "
                       f"{raw['ratio']:.2f}", flush=True)
                 save()
+                if e == "warp" and a.mjwarp_raw:
+                    try:
+                        mr = _mjwarp_raw(be, w, a.raw_steps)
+                    except Exception as ex:  # the release may refuse what MJX's copy takes
+                        mr = dict(error=f"{type(ex).__name__}: {ex}")
+                    r["mjwarp_raw"] = mr
+                    if "error" in mr:
+                        print(f"  raw mujoco_warp.step (release): failed: {mr['error']}", flush=True)
+                    else:
+                        print(f"  raw mujoco_warp.step (mujoco-warp {mr['version']}, graph of one step x "
+                              f"{a.raw_steps}): {bm._fmt(mr['steps_per_s'])} steps/s (first step {mr['first_step_s']:.1f} s, "
+                              f"capture {mr['capture_s']:.2f} s, run {mr['run_s']:.2f} s; overflow flags "
+                              f"{mr['overflow']}); MJX's copy through the FFI: {raw['steps_per_s'] / mr['steps_per_s']:.2f} "
+                              f"of it", flush=True)
+                    save()
         if len(per) == 2:
             x, y = (per[e] for e in a.engines)
             ks = stats.ks_2samp(x.ball_distance, y.ball_distance) if B > 1 else None
