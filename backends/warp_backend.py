@@ -17,8 +17,9 @@ What differs from MJX (impl="jax"), all in backends/mjx_model.py and mjx_loop.py
 - the data: MuJoCo Warp keeps one pool of contacts for all the worlds of a call, so a
   batch program gets data whose pool holds (trials per device) x (contacts per world)
   (MjxModel.batch_data), and the per-world bounds are the most this scene can have
-  (mjx_model.warp_sizes: MJX's static contact list and constraint rows), so that no
-  world can overflow and a trial's contacts never depend on the others;
+  (mjx_model.warp_sizes: MJX's static contact list and constraint rows), so that the
+  pool holds every world's worst case and a trial's contacts never depend on the others
+  (an overflow would still print MuJoCo Warp's warning: those stay on);
 - the ball-robot touch reads the pooled contacts of its own world (its vmap lane).
 
 Installs with ``pip install 'kickbench[warp]'`` (warp-lang; MuJoCo Warp itself comes
