@@ -188,6 +188,7 @@ def _bench(a) -> int:
             quiet_warp(warp)
         except ImportError:
             pass
+    events = bm.CacheEvents()  # jax's persistent-cache requests and hits
     bes = {}
     for e in a.engines:
         t = time.perf_counter()
@@ -226,10 +227,12 @@ def _bench(a) -> int:
             r = dict(batch=B, engine=e)
             out["runs"].append(r)
             print(f"\n== batch {B}, {e}", flush=True)
-            t = time.perf_counter()
+            mark = events.mark()
             exe, secs = be.compile_batch(w.ctrl, chunk, w.n_ticks(), int(w.plans.t0.shape[1]))
             r["compile_s"] = secs
-            print(f"  compile: {secs:.1f} s", flush=True)
+            r["compile_cache"] = events.since(mark)
+            print(f"  compile: {secs:.1f} s (persistent cache {'hit' if r['compile_cache']['hits'] else 'miss'})",
+                  flush=True)
             res = bm._run(be, w, chunk, True, a.repeats)
             if a.determinism and B == a.batch[0]:
                 again = bm._run(be, w, chunk, True, 1)
