@@ -189,7 +189,9 @@ class Controller:
             centre = xp.asarray([f[0] + heading[0] * ddx - heading[1] * ddy, f[1] + heading[1] * ddx + heading[0] * ddy,
                                  f[2] + ANKLE_TO_SOLE + ddz])
             ankle_w = centre - heading * FOOT_X_OFFSET
-            r_foot_w = rot_z(xp, fyaw)
+            # a kick with a foot yaw turns the swing foot about its ankle (core.kicks.kick_yaw)
+            dyaw = kicks.kick_yaw(xp, plan.kick_param[k], tau)
+            r_foot_w = rot_z(xp, xp.where(is_swing & (plan.kick_param[k][kicks.FOOT_YAW] != 0.0), fyaw + dyaw, fyaw))
             ankle_rel = r_trunk.T @ (ankle_w - trunk) - xp.asarray(hip_point(side))
             ql, ok = leg_ik(xp, ankle_rel, r_trunk.T @ r_foot_w)
             unreachable = unreachable | ~ok
@@ -197,10 +199,18 @@ class Controller:
                                    fb.hip_roll * e_roll + fb.hip_roll_rate * obs.gyro[0])
             hip_pitch_fb = xp.where(is_swing, -fb.swing_level * e_pitch,
                                     fb.hip_pitch * e_pitch + fb.hip_pitch_rate * obs.gyro[1])
+            ankle_pitch_fb = fb.ankle_pitch * e_pitch + fb.ankle_pitch_rate * obs.gyro[1]
+            ankle_roll_fb = fb.ankle_roll * e_roll + fb.ankle_roll_rate * obs.gyro[0]
+            # a yawed swing leg: the trunk-axis corrections turned into its yawed roll and pitch axes
+            yawed = is_swing & (plan.kick_param[k][kicks.FOOT_YAW] != 0.0)
+            c_y, s_y = xp.cos(dyaw), xp.sin(dyaw)
+            hip_roll_fb, hip_pitch_fb = (xp.where(yawed, c_y * hip_roll_fb + s_y * hip_pitch_fb, hip_roll_fb),
+                                         xp.where(yawed, c_y * hip_pitch_fb - s_y * hip_roll_fb, hip_pitch_fb))
+            ankle_roll_fb, ankle_pitch_fb = (xp.where(yawed, c_y * ankle_roll_fb + s_y * ankle_pitch_fb, ankle_roll_fb),
+                                             xp.where(yawed, c_y * ankle_pitch_fb - s_y * ankle_roll_fb, ankle_pitch_fb))
             ql = ql + xp.asarray([0.0 * e_pitch, hip_roll_fb, hip_pitch_fb,
                                 xp.where(is_swing, dknee, 0.0),
-                                fb.ankle_pitch * e_pitch + fb.ankle_pitch_rate * obs.gyro[1],
-                                fb.ankle_roll * e_roll + fb.ankle_roll_rate * obs.gyro[0]])
+                                ankle_pitch_fb, ankle_roll_fb])
             q = q + _scatter(xp, _LEG[side], ql)
         state = CtrlState(t=t_next, com=xp.stack([cx, cy]), esum=xp.stack([ex, ey]), q_ref=q)
         info = dict(zmp_ref=z_now, zmp_model=xp.stack([px, py]), trunk_ref=trunk, feet=feet, kick_offset=(dx, dz),
@@ -242,6 +252,7 @@ class Controller:
 
         dx, dy, dz, dknee = kicks.kick_offset(np, plan.kick_kind[k], plan.kick_param[k], tau)
         swing = plan.swing[k]
+        yawed = float(plan.kick_param[k][kicks.FOOT_YAW]) != 0.0
 
         roll, pitch = _quat_tilt(np, obs.quat)
         roll, pitch = float(roll), float(pitch)
@@ -263,6 +274,8 @@ class Controller:
             c0, c1, c2 = f[0] + h0 * ddx - h1 * ddy, f[1] + h1 * ddx + h0 * ddy, f[2] + ANKLE_TO_SOLE + ddz
             ankle_w0, ankle_w1, ankle_w2 = c0 - h0 * FOOT_X_OFFSET, c1 - h1 * FOOT_X_OFFSET, c2 - h2 * FOOT_X_OFFSET
             r_foot_w = _rot_z_cs(h0, h1)
+            if is_swing and yawed:  # a kick with a foot yaw turns the swing foot about its ankle (core.kicks.kick_yaw)
+                r_foot_w = rot_z(np, float(fyaw + kicks.kick_yaw(np, plan.kick_param[k], tau)))
             ankle_rel = r_trunk_t.dot(np.array((ankle_w0 - trunk0, ankle_w1 - trunk1, ankle_w2 - trunk2))) - _HIP[side]
             r_rel = r_trunk_t.dot(r_foot_w)
             out = _leg_ik_np(ankle_rel, r_rel, *_LEG_LENGTHS, as_list=True)
@@ -278,9 +291,16 @@ class Controller:
             else:
                 hip_roll_fb = fb.hip_roll * e_roll + fb.hip_roll_rate * gyro0
                 hip_pitch_fb = fb.hip_pitch * e_pitch + fb.hip_pitch_rate * gyro1
+            ankle_pitch_fb = fb.ankle_pitch * e_pitch + fb.ankle_pitch_rate * gyro1
+            ankle_roll_fb = fb.ankle_roll * e_roll + fb.ankle_roll_rate * gyro0
+            if is_swing and yawed:  # a yawed swing leg: the trunk-axis corrections turned into its roll and pitch axes
+                dyaw = float(kicks.kick_yaw(np, plan.kick_param[k], tau))
+                c_y, s_y = float(np.cos(dyaw)), float(np.sin(dyaw))
+                hip_roll_fb, hip_pitch_fb = c_y * hip_roll_fb + s_y * hip_pitch_fb, c_y * hip_pitch_fb - s_y * hip_roll_fb
+                ankle_roll_fb, ankle_pitch_fb = (c_y * ankle_roll_fb + s_y * ankle_pitch_fb,
+                                                 c_y * ankle_pitch_fb - s_y * ankle_roll_fb)
             fbv = (0.0 * e_pitch, hip_roll_fb, hip_pitch_fb, float(dknee) if is_swing else 0.0,
-                   fb.ankle_pitch * e_pitch + fb.ankle_pitch_rate * gyro1,
-                   fb.ankle_roll * e_roll + fb.ankle_roll_rate * gyro0)
+                   ankle_pitch_fb, ankle_roll_fb)
             ql = [a + b for a, b in zip(ql, fbv)]
             if q_list is not None and math.isfinite(sum(ql)):  # else the generic product (NaN spreads)
                 # q + _scatter(ql): the 0/1 product is ql at the leg's indices and +-0 elsewhere,

@@ -55,29 +55,34 @@ class PlanDerivation:
         return asdict(self)
 
 
-def swing_pose(side: str, theta: float, z_h: float, r_b: float, foot_y: float, beta: float = 0.0) -> np.ndarray:
+def swing_pose(side: str, theta: float, z_h: float, r_b: float, foot_y: float, beta: float = 0.0,
+               yaw: float = 0.0) -> np.ndarray:
     """Leg joint angles (6,) with the swing foot on Eq. 9's circle at swing angle theta,
     the foot flat, the trunk upright over the stance: the controller's own IK. `beta`
     turns the circle's plane about the vertical through the hip (rad, + = left; 0 is the
     sagittal kick): the foot moves R sin theta along (cos beta, sin beta) and rises
-    R (1 - cos theta)."""
-    from .kinematics import leg_ik, standing_ankle
+    R (1 - cos theta). `yaw` (rad, + = left) turns the foot about its ankle, shifted
+    outwards by core.kicks.yaw_widening(yaw) as the kick does (the hip yaw joint takes it)."""
+    from .kinematics import leg_ik, rot_z, standing_ankle
+    from .kicks import yaw_widening
     radius = z_h - r_b
     along = radius * math.sin(theta)
     ankle = standing_ankle(side, z_h, foot_y) + np.array([along * math.cos(beta), along * math.sin(beta),
                                                            radius * (1.0 - math.cos(theta))])
-    q, ok = leg_ik(np, ankle, np.eye(3))
+    if yaw != 0.0:
+        ankle = ankle + np.array([0.0, float(yaw_widening(np, yaw)), 0.0])
+    q, ok = leg_ik(np, ankle, np.eye(3) if yaw == 0.0 else rot_z(np, float(yaw)))
     if not ok:
         raise ValueError(f"swing angle {theta:.3f} rad puts the foot beyond the straight leg (hip height {z_h} m)")
     return np.asarray(q, float)
 
 
 def swing_rates(side: str, theta: float, z_h: float, r_b: float, foot_y: float, h: float = 1e-5,
-                beta: float = 0.0) -> np.ndarray:
-    """dq / dtheta (6 leg joints) along Eq. 9's circle (turned by beta), by central
-    differences of the IK."""
-    return (swing_pose(side, theta + h, z_h, r_b, foot_y, beta) - swing_pose(side, theta - h, z_h, r_b, foot_y, beta)) \
-        / (2 * h)
+                beta: float = 0.0, yaw: float = 0.0) -> np.ndarray:
+    """dq / dtheta (6 leg joints) along Eq. 9's circle (turned by beta, the foot yawed by
+    yaw), by central differences of the IK."""
+    return (swing_pose(side, theta + h, z_h, r_b, foot_y, beta, yaw)
+            - swing_pose(side, theta - h, z_h, r_b, foot_y, beta, yaw)) / (2 * h)
 
 
 def leg_gravity_torque(robot, side: str, q_full: np.ndarray) -> float:
@@ -213,6 +218,8 @@ class DirectionalDerivation(PlanDerivation):
     inward_travel: float  # the planned foot's travel towards the stance foot in the Prepare, m
     joint_extremes: dict  # leg joint -> (min, max) over theta_pre .. theta_post, knee modifier included
     limited_by: str  # what stops a faster omega_k: "kick step", "clearance", "joint <name>", "torque", "ceiling"
+    foot_yaw: float = 0.0  # phi: the kicking foot turned outwards about its ankle for the kick, rad (0: none)
+    swing_in_foot: float = 0.0  # the swing's direction in the yawed foot's frame, direction - phi, rad (outwards)
 
 
 def joint_swing_torque(robot, joint: str, omega, servo=None) -> float:
@@ -249,7 +256,7 @@ def _inertia_tensor(robot, names, q: dict, point) -> np.ndarray:
 
 def derive_directional(robot, side: str, q_pose: np.ndarray, r_b: float, x_b: float, z_h: float, foot_y: float,
                        placement_sd: float, f_g: float = PAPER_KICK_STEP_HZ, direction: float = 0.0,
-                       clearance: float = FOOT_CLEARANCE) -> tuple[MaxImpulseKick, DirectionalDerivation]:
+                       clearance: float = FOOT_CLEARANCE, foot_yaw: float = 0.0) -> tuple[MaxImpulseKick, DirectionalDerivation]:
     """The paper's kick towards `direction` (rad: 0 forward, pi/2 sideways outwards), the
     ball x_b from the foot's strike point (`strike_point`) along it, from the robot model.
 
@@ -270,7 +277,12 @@ def derive_directional(robot, side: str, q_pose: np.ndarray, r_b: float, x_b: fl
       Prepare keeps `clearance` to the stance foot (the foot moves R sin|theta_pre|
       sin(direction) towards it), and whose swing from theta_pre to theta_post keeps every
       leg joint (knee modifier included) inside the robot's limits, hip roll above all.
-    - theta_ext and the knee modifier as in derive_max_impulse."""
+    - theta_ext and the knee modifier as in derive_max_impulse.
+    `foot_yaw` (phi, rad, outwards, 0 .. direction) turns the kicking foot about its ankle
+    for the kick (the hip yaw, the leg chain's first joint, takes it; the foot shifted out by
+    core.kicks.yaw_widening so its inner edge stays where the straight foot's was): the
+    derivation then runs in the yawed leg, the swing still along the target, i.e. at
+    direction - phi in the foot's own frame, and hip pitch turns the foot along phi."""
     from .kinematics import hip_point, link_frames
     from .robot import JOINT_NAMES, LEG_JOINTS, leg_joint_indices
     from .servo import servo_params
@@ -280,12 +292,21 @@ def derive_directional(robot, side: str, q_pose: np.ndarray, r_b: float, x_b: fl
         raise ValueError(f"kick_step_hz must be in [0.05, 2.4] Hz (a kick step no faster than the gait), got {f_g}")
     if not -1e-12 <= direction <= math.pi / 2 + 1e-12:
         raise ValueError(f"direction must be in [0, pi/2] rad (forward to sideways outwards), got {direction}")
+    if not -1e-12 <= foot_yaw <= direction + 1e-12:
+        raise ValueError(f"foot_yaw must be in [0, direction] rad, got {foot_yaw}")
     beta = kick_beta(side, direction)
+    yaw = outward(side) * float(foot_yaw)  # signed, foot frame (+ = left)
     radius = z_h - r_b
     theta_k = math.atan2(x_b - r_b, radius)
-    rates = swing_rates(side, theta_k, z_h, r_b, foot_y, beta=beta)
+    rates = swing_rates(side, theta_k, z_h, r_b, foot_y, beta=beta, yaw=yaw)
     kappa = float(rates[3])
-    rates[3] = 0.0  # the knee modifier holds the knee at impact
+    # The knee modifier holds the knee at impact (the leg rigid). Its path stays Eq. 9's only in
+    # the leg's sagittal plane: in a yawed leg swung partly sideways (direction > phi) the rigid
+    # leg's path turns off the target (11 deg and 0.81 of the speed at 90 deg with phi = 0.8 rad,
+    # docs/kicks.md), so there the knee follows the IK (knee_gain 0, its rate counted).
+    hold_knee = yaw == 0.0 or direction - foot_yaw <= 1e-9
+    if hold_knee:
+        rates[3] = 0.0
 
     servo = servo_params(robot)
     legs = leg_joint_indices(side)
@@ -298,6 +319,9 @@ def derive_directional(robot, side: str, q_pose: np.ndarray, r_b: float, x_b: fl
     ceiling = float(np.min(no_load[motor] / act_rate[motor]))
 
     p = side[0]
+    if yaw != 0.0:  # the pose the swing starts from: the kicking foot yawed (and shifted) beside the stance
+        q_pose = np.array(q_pose, float)
+        q_pose[legs] = swing_pose(side, 0.0, z_h, r_b, foot_y, 0.0, yaw)
     q = dict(zip(JOINT_NAMES, q_pose))
     frames = link_frames(q, robot=robot)
     axes = [frames["trunk"][1] @ np.array([0.0, 0.0, 1.0]),  # hip yaw, roll, pitch axes in the pose
@@ -314,7 +338,7 @@ def derive_directional(robot, side: str, q_pose: np.ndarray, r_b: float, x_b: fl
     c_swing = float(np.linalg.norm(w_leg))
     inertia_path = float(w_leg @ momentum)  # omega_l^T I omega_l, the swing's own inertia (for the report)
     q_k = np.array(q_pose, float)
-    q_k[legs] = swing_pose(side, theta_k, z_h, r_b, foot_y, beta)
+    q_k[legs] = swing_pose(side, theta_k, z_h, r_b, foot_y, beta, yaw)
     frames_k = link_frames(dict(zip(JOINT_NAMES, q_k)), robot=robot)
     hold = np.zeros(3)  # torque about the hip holding the leg's weight at theta_k (sum m g (r x z))
     for name in below:
@@ -338,12 +362,12 @@ def derive_directional(robot, side: str, q_pose: np.ndarray, r_b: float, x_b: fl
     def plan(omega):
         alpha = min(joint_alpha(omega).values())
         return alpha, MaxImpulseKick(r_b=r_b, x_b=x_b, z_h=z_h, omega_k=omega, alpha_k=alpha, theta_ext=theta_ext,
-                                     knee_gain=-kappa, direction=beta)
+                                     knee_gain=-kappa if hold_knee else 0.0, direction=beta)
 
     def extremes(k):
         out = {}
         for th in ((k.theta_pre, k.theta_post) if k.prepare else (0.0, k.theta_post)):
-            ql = swing_pose(side, th, z_h, r_b, foot_y, beta)
+            ql = swing_pose(side, th, z_h, r_b, foot_y, beta, yaw)
             ql[3] += k.knee_gain * th
             for j, v in zip(LEG_JOINTS, ql):
                 lo, hi = out.get(j, (math.inf, -math.inf))
@@ -383,10 +407,57 @@ def derive_directional(robot, side: str, q_pose: np.ndarray, r_b: float, x_b: fl
     alpha, kick = plan(lo)
     i_l = inertia_path / (c_swing * c_swing)
     return kick, DirectionalDerivation(
-        kappa=kappa, knee_gain=-kappa, c_hip=c_swing, actuator_ratio=float(act_rate[motor].max()),
+        kappa=kappa, knee_gain=kick.knee_gain, c_hip=c_swing, actuator_ratio=float(act_rate[motor].max()),
         omega_ceiling=ceiling, leg_inertia=i_l, gravity_torque=float(sum(weight[j] * abs(rates[j]) for j in range(3))) / c_swing,
         tau_h=alpha * c_swing * i_l, omega_k=kick.omega_k, alpha_k=kick.alpha_k, theta_ext=theta_ext, t_k=kick.t_k,
         f_g=1.0 / kick.t_k, direction=float(direction), beta=beta, swing_axis=tuple(float(v) for v in w_leg / c_swing),
         hip_rates=tuple(float(v) for v in rates[:3]), joint_alpha=joint_alpha(kick.omega_k), theta_pre_min=theta_pre_min,
         inward_travel=radius * math.sin(-kick.theta_pre) * towards if kick.prepare else 0.0,
-        joint_extremes=extremes(kick), limited_by=limited)
+        joint_extremes=extremes(kick), limited_by=limited, foot_yaw=float(foot_yaw),
+        swing_in_foot=float(direction - foot_yaw))
+
+
+def foot_yaw_range(robot, side: str) -> float:
+    """How far (rad) the kicking foot may turn outwards: the hip yaw's limit on the outward
+    side (the leg chain's first joint turns the whole leg; a flat foot's yaw is the hip
+    yaw's angle), less 1e-6 rad so the planned pose's IK stays inside it."""
+    j = robot.joint(f"{side[0]}_hip_yaw")
+    return (j.upper if side == "left" else -j.lower) - 1e-6
+
+
+def foot_yaw_for(robot, side: str, direction: float) -> float:
+    """phi = min(direction, foot_yaw_range): the yaw that puts the hip pitch's swing plane
+    on the target (docs/kicks.md, "The kicking foot yawed")."""
+    return min(float(direction), foot_yaw_range(robot, side))
+
+
+def foot_yaw_turn_time(robot, side: str, q_pose: np.ndarray, phi: float, z_h: float, r_b: float,
+                       foot_y: float) -> float:
+    """Time (s) the hip yaw takes to turn the lifted leg by phi (rad, magnitude), planned as
+    the Prepare is: two halves of constant +-acceleration alpha (t = 2 sqrt(phi / alpha),
+    peak rate sqrt(phi alpha)), alpha the hip yaw actuators' torque left at the peak rate
+    (joint_swing_torque) over the leg's inertia about the hip yaw axis (the links below
+    the hip yaw joint, armature included, about the hip point), i.e. Eq. 4 for the yaw:
+    the largest alpha with alpha I = tau_yaw(sqrt(phi alpha)) (bisection; the torque falls
+    as the peak rate rises, so that equation has one root below the no-load speed)."""
+    from .kinematics import hip_point
+    from .robot import JOINT_NAMES, leg_joint_indices
+    from .servo import servo_params
+    if phi <= 0.0:
+        return 0.0
+    p = side[0]
+    q = np.array(q_pose, float)
+    q[leg_joint_indices(side)] = swing_pose(side, 0.0, z_h, r_b, foot_y, 0.0, outward(side) * phi / 2)
+    names = [f"{p}_hip_yaw_link", f"{p}_hip_roll_link", f"{p}_thigh", f"{p}_shank", f"{p}_ankle_link", f"{p}_foot"]
+    inertia = float(_inertia_tensor(robot, names, dict(zip(JOINT_NAMES, q)), hip_point(side))[2, 2])
+    servo = servo_params(robot)
+
+    def excess(alpha):  # torque left at the peak rate less what the acceleration needs
+        return joint_swing_torque(robot, f"{p}_hip_yaw", math.sqrt(phi * alpha), servo) - alpha * inertia
+    lo, hi = 0.0, 1.0
+    while excess(hi) > 0.0:
+        hi *= 2.0
+    for _ in range(80):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if excess(mid) > 0.0 else (lo, mid)
+    return 2.0 * math.sqrt(phi / lo)

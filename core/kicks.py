@@ -79,6 +79,8 @@ from .xputil import clip, fclip, fmax, fmin
 NONE, MAX_IMPULSE, WAVEFORM = 0, 1, 2
 N_PARAM = 16
 DIRECTION = 15  # param slot of the kick direction beta in the foot frame (rad, + = left)
+FOOT_YAW = 13  # param slot of the kicking foot's yaw phi about its ankle during the kick (rad, + = left; 0: none)
+FOOT_YAW_TIME = 14  # param slot of the time the foot takes to turn by phi (before the Prepare) and back (after the Return)
 
 
 @dataclass(frozen=True)
@@ -308,10 +310,47 @@ def with_direction(param: np.ndarray, beta: float) -> np.ndarray:
 def kick_offset(xp, kind, param, tau):
     """(dx, dy, dz, dknee) of the kick step's swing foot at time tau since the step
     started: the horizontal offset of `swing_offset` laid along the kick direction
-    beta = param[DIRECTION] of the foot frame (dx forward, dy to the foot's left)."""
+    beta = param[DIRECTION] of the foot frame (dx forward, dy to the foot's left), plus,
+    for a kick with a foot yaw (param[FOOT_YAW] != 0), the outward shift that keeps the
+    yawed foot's inner edge where the straight foot's was (`yaw_widening`)."""
     along, dz, dknee = swing_offset(xp, kind, param, tau)
     beta = param[DIRECTION]
-    return along * xp.cos(beta), along * xp.sin(beta), dz, dknee
+    dx, dy = along * xp.cos(beta), along * xp.sin(beta)
+    if xp is np:
+        if float(param[FOOT_YAW]) != 0.0:
+            dy = dy + yaw_widening(np, kick_yaw(np, param, tau))
+        return dx, dy, dz, dknee
+    dy = xp.where(param[FOOT_YAW] != 0.0, dy + yaw_widening(xp, kick_yaw(xp, param, tau)), dy)
+    return dx, dy, dz, dknee
+
+
+def kick_yaw(xp, param, tau):
+    """The kicking foot's yaw about its ankle (rad, foot frame, + = left) at time tau since
+    the kick step started: 0 -> phi = param[FOOT_YAW] in the FOOT_YAW_TIME T before the
+    kick starts (param[0]), held through the kick's t_k (the sum of its segments), phi -> 0 in
+    the T after it; each turn two halves of constant +-acceleration 4 phi / T^2 (the
+    Prepare's profile). Zero when param[FOOT_YAW] is 0."""
+    phi, turn, start = param[FOOT_YAW], param[FOOT_YAW_TIME], param[0]
+    t_k = sum(param[1 + i] for i in range(9))
+
+    def ramp(u):  # 0 -> 1 over u in [0, 1], constant +-acceleration halves
+        u = clip(xp, u, 0.0, 1.0)
+        return xp.where(u < 0.5, 2.0 * u * u, 1.0 - 2.0 * (1.0 - u) * (1.0 - u))
+    t_turn = xp.maximum(turn, 1e-6) if xp is not np else max(float(turn), 1e-6)
+    up = ramp((tau - (start - turn)) / t_turn)
+    down = ramp((tau - (start + t_k)) / t_turn)
+    return phi * (up - down)
+
+
+def yaw_widening(xp, phi):
+    """How far (m) the foot box's inner edge moves towards the other foot when the foot
+    turns by phi about its ankle, signed outwards (the sign of phi: a foot turned outwards
+    swings its heel inwards): (FOOT_LENGTH / 2 - FOOT_X_OFFSET) |sin phi| +
+    FOOT_WIDTH / 2 (cos phi - 1), for |phi| <= pi / 2. The kick shifts the foot out by it,
+    so the stance foot's clearance is the straight foot's (core.kick_plan.inward_room)."""
+    from .robot import FOOT_LENGTH, FOOT_WIDTH, FOOT_X_OFFSET
+    heel = FOOT_LENGTH / 2 - FOOT_X_OFFSET
+    return heel * xp.sin(phi) + xp.sign(phi) * (FOOT_WIDTH / 2) * (xp.cos(phi) - 1.0)
 
 
 def swing_offset(xp, kind, param, tau):

@@ -11,7 +11,8 @@ import numpy as np
 from .core import kick_metrics as km
 from .core import kicks
 from .core.controller import Controller
-from .core.kick_plan import derive_directional, derive_max_impulse, inward_room, kick_beta, outward, strike_point
+from .core.kick_plan import (derive_directional, derive_max_impulse, foot_yaw_for, foot_yaw_turn_time, inward_room,
+                              kick_beta, outward, strike_point)
 from .core.gait import LEFT, RIGHT, Plan, plan_steps, smoothstep5
 from .core.kinematics import hip_point, leg_fk, quat_to_mat
 from .core.robot import (ANKLE_TO_SOLE, FOOT_HEIGHT, FOOT_LENGTH, FOOT_TIP_X, FOOT_WIDTH, FOOT_X_OFFSET, JOINT_NAMES,
@@ -54,14 +55,22 @@ def plan_kick(sc: Scenario, kick: KickApproach, controller: Controller, x_b: flo
                                   robot=controller.robot)
 
 
-def plan_directional(sc: Scenario, kick: KickApproach, controller: Controller, x_b: float):
+def plan_directional(sc: Scenario, kick: KickApproach, controller: Controller, x_b: float, foot_yaw: bool = False):
     """The maximum-impulse kick swung towards kick.direction_deg (plan = "robot" only: the
     parser refuses an explicit plan with a direction), x_b from the foot's strike point:
-    (kick, core.kick_plan.DirectionalDerivation)."""
+    (kick, core.kick_plan.DirectionalDerivation). Without `foot_yaw` (the shipped plan) the
+    swing plane alone turns; with it the kicking foot turns outwards by
+    phi = core.kick_plan.foot_yaw_for(direction) for the kick (docs/kicks.md, "The kicking
+    foot yawed": measured, it does not pay)."""
     cfg = controller.config
+    direction = math.radians(kick.direction_deg)
+    phi = foot_yaw_for(controller.robot, kick.leg, direction) if foot_yaw else 0.0
     return derive_directional(controller.robot, kick.leg, controller.standing_pose(), sc.ball.radius, x_b,
                               cfg.hip_height, cfg.gait.foot_y, sc.placements.noise, kick.kick_step_hz,
-                              math.radians(kick.direction_deg))
+                              direction, foot_yaw=phi)
+
+
+FOOT_YAW = False  # the shipped directional plan turns the swing plane alone; True yaws the kicking foot (measured, docs/kicks.md: it does not pay)
 
 
 @dataclass
@@ -88,6 +97,9 @@ class KickSetup:
     t_command: float = NAN  # when the kick was commanded: the first step that is not walking as before
     turn_steps: int = 0
     backswing: float = NAN  # the waveform's backswing after the stance foot's clearance (m)
+    foot_yaw: float = 0.0  # the kicking foot's yaw for the kick, rad, foot frame (+ = left; core.kicks.kick_yaw)
+    yaw_time: float = 0.0  # the time it takes to turn there (and back), s
+    t_place: float = NAN  # when the ball is placed (NaN: when the kick step begins)
 
 
 def setup_kick(sc: Scenario, kick: KickApproach, controller: Controller, placement: int, seed: int,
@@ -160,14 +172,22 @@ def _setup_omni(sc: Scenario, kick: KickApproach, controller: Controller, gait, 
     ds = gait.double_support * gait.step_time
     mi = None
     back = NAN
+    phi, turn = 0.0, 0.0  # the kicking foot's yaw (signed, foot frame) and its turning time
     if kick.approach == "max_impulse":
         if kick_dir > 0.0:
-            mi = plan_directional(sc, kick, controller, x_b)[0]
+            mi, der = plan_directional(sc, kick, controller, x_b, FOOT_YAW)
+            phi = outward(kick.leg) * der.foot_yaw
+            cfg = controller.config
+            turn = foot_yaw_turn_time(controller.robot, kick.leg, controller.standing_pose(), der.foot_yaw,
+                                      cfg.hip_height, sc.ball.radius, cfg.gait.foot_y)
         else:
             mi = plan_kick(sc, kick, controller, x_b)
         wait = impact_centring_wait(mi, kick.kick_step_hz) if kick.plan == "robot" else 0.0
-        dur = ds + wait + mi.t_k
-        kind, param = kicks.MAX_IMPULSE, mi.param(ds + wait)
+        # the foot turns in the `turn` before the kick and back in the `turn` after it (none without a yaw)
+        dur = ds + wait + turn + mi.t_k + turn
+        kind, param = kicks.MAX_IMPULSE, mi.param(ds + wait + turn)
+        if phi != 0.0:
+            param[kicks.FOOT_YAW], param[kicks.FOOT_YAW_TIME] = phi, turn
         t_k = mi.t_k
     else:
         dur = gait.step_time
@@ -187,14 +207,22 @@ def _setup_omni(sc: Scenario, kick: KickApproach, controller: Controller, gait, 
     yaw = float(foot[2])
     start_yaw = float(plan.foot_to[0, side, 2])
     target_yaw = start_yaw + outward(kick.leg) * direction
-    strike = strike_point(kick.leg, kick_dir)
+    # the strike point in the (yawed) kicking foot's frame: the swing runs at kick_dir - |phi| there
+    strike = strike_point(kick.leg, kick_dir - abs(phi))
     c, s_ = math.cos(yaw), math.sin(yaw)
     ankle = foot[:2] - np.array([c, s_]) * FOOT_X_OFFSET
+    if phi != 0.0:  # turned about the ankle, shifted out (core.kicks.yaw_widening)
+        w = float(kicks.yaw_widening(np, phi))
+        ankle = ankle + np.array([-s_, c]) * w
+        c, s_ = math.cos(yaw + phi), math.sin(yaw + phi)
     strike_w = ankle + np.array([c * strike[0] - s_ * strike[1], s_ * strike[0] + c * strike[1]])
     su = KickSetup(plan=plan, kick_step=kk, side=side, ball_pos=np.zeros(3), heading=yaw,
                    t_kick_start=float(plan.t0[kk] + ds), step_duration=dur, t_k=t_k, mi=mi, x_b=x_b, lateral=lateral,
                    angle=angle, noise=noise, omni=True, target_direction=direction, target_yaw=target_yaw, beta=beta,
-                   strike=strike, t_command=float(plan.t0[kg.steps_before + 1]), turn_steps=2 * n_lead, backswing=back)
+                   strike=strike, t_command=float(plan.t0[kg.steps_before + 1]), turn_steps=2 * n_lead, backswing=back,
+                   foot_yaw=phi, yaw_time=turn,
+                   # a yawed foot: the ball placed once it has turned (when the kick starts), from its measured strike point
+                   t_place=float(plan.t0[kk] + ds + wait + turn) if phi != 0.0 else NAN)
     su.ball_pos = ball_towards_target(strike_w, su, sc.ball.radius)
     return su
 
@@ -348,7 +376,8 @@ def run_kick(backend, sc: Scenario, kick: KickApproach, placement: int, trial: i
     fwd = np.array([math.cos(su.heading), math.sin(su.heading), 0.0])
     state = {"rest_since": NAN, "touched": False, "placed": False, "metrics": None, "feet_gap": math.inf,
              "yaw_at_kick": NAN}
-    t_place = float(su.plan.t0[su.kick_step])
+    t_step = float(su.plan.t0[su.kick_step])
+    t_place = su.t_place if math.isfinite(su.t_place) else t_step
     legs = _leg(su.side)
 
     def fine(t):  # physics-step sampling where kick_metrics asks for it, inside the window
@@ -377,7 +406,7 @@ def run_kick(backend, sc: Scenario, kick: KickApproach, placement: int, trial: i
             state["placed"] = True
             state["metrics"] = km.init(np, su.side, sc.ball.radius, kick_window_end(su), su.ball_pos)
             return False
-        if state["placed"] and t <= kick_end:
+        if t >= t_step and t <= kick_end:  # the whole kick step (a yawed foot turns before the ball is placed)
             state["feet_gap"] = min(state["feet_gap"], feet_gap(obs))
         tr.t.append(t)
         tr.ball.append(obs.ball_pos.copy())
