@@ -256,7 +256,8 @@ def _inertia_tensor(robot, names, q: dict, point) -> np.ndarray:
 
 def derive_directional(robot, side: str, q_pose: np.ndarray, r_b: float, x_b: float, z_h: float, foot_y: float,
                        placement_sd: float, f_g: float = PAPER_KICK_STEP_HZ, direction: float = 0.0,
-                       clearance: float = FOOT_CLEARANCE, foot_yaw: float = 0.0) -> tuple[MaxImpulseKick, DirectionalDerivation]:
+                       clearance: float = FOOT_CLEARANCE, foot_yaw: float = 0.0,
+                       hold_knee: bool | None = None) -> tuple[MaxImpulseKick, DirectionalDerivation]:
     """The paper's kick towards `direction` (rad: 0 forward, pi/2 sideways outwards), the
     ball x_b from the foot's strike point (`strike_point`) along it, from the robot model.
 
@@ -304,7 +305,8 @@ def derive_directional(robot, side: str, q_pose: np.ndarray, r_b: float, x_b: fl
     # the leg's sagittal plane: in a yawed leg swung partly sideways (direction > phi) the rigid
     # leg's path turns off the target (11 deg and 0.81 of the speed at 90 deg with phi = 0.8 rad,
     # docs/kicks.md), so there the knee follows the IK (knee_gain 0, its rate counted).
-    hold_knee = yaw == 0.0 or direction - foot_yaw <= 1e-9
+    if hold_knee is None:  # `hold_knee` given: a diagnostic (tools/omni_decompose.py --diagnostic held-knee)
+        hold_knee = yaw == 0.0 or direction - foot_yaw <= 1e-9
     if hold_knee:
         rates[3] = 0.0
 
