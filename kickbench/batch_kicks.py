@@ -9,7 +9,8 @@ import numpy as np
 
 from .backends.mjx_backend import BallPlacement
 from .core.gait import Plan
-from .kick_trial import PARKED_BALL, ball_offset, kick_window_end, planned_foot_speed, setup_kick, walk_end_time
+from .kick_trial import (PARKED_BALL, ball_offset, kick_window_end, placement_time, planned_foot_speed, setup_kick,
+                         walk_end_time)
 from .scenario import Scenario
 from .seeds import trial_seed
 from .trial_rows import KickOutcome, kick_row, stamped
@@ -40,7 +41,7 @@ def run_kick_cells(backend, sc: Scenario, cells, stamp: dict | None = None, chun
         part = range(lo, min(lo + chunk, len(cells)))
         plans = Plan(*(np.stack(x) for x in zip(*[setups[i].plan for i in part])))
         # yaw 0: the offset (core.trial_rules.placement_offset) is already in the world frame
-        place = BallPlacement(time=np.array([float(setups[i].plan.t0[setups[i].kick_step]) for i in part]),
+        place = BallPlacement(time=np.array([placement_time(setups[i]) for i in part]),
                               side=np.array([setups[i].side for i in part], np.int32),
                               offset=np.stack([ball_offset(setups[i]) for i in part]), yaw=np.zeros(len(part)),
                               window_end=np.array([kick_window_end(setups[i]) for i in part]),
