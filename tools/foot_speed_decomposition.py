@@ -48,22 +48,29 @@ CASES = ("waveform", "max_impulse")
 FD_STEP = 1e-6  # rad, central differences of the foot tip
 PIN_HEIGHT = 1.0  # m of extra trunk height in the air experiment: the feet clear the floor
 SAT_TOL = 1e-6  # N m: a servo torque this close to its envelope is saturated
-# The prototype (not the shipped physics): MuJoCo's robot-floor contact made as stiff as the
-# 1 ms step allows (solref time constant 2 dt, impedance 0.99-0.999 over 1 mm), set on the
-# compiled model's floor and robot geoms (the ball has its own <pair>s, unaffected).
-STIFF_FLOOR_SOLREF = (0.002, 1.0)
-STIFF_FLOOR_SOLIMP = (0.99, 0.999, 0.001)
+# The prototype (not the shipped physics): MuJoCo's robot-floor contact made stiffer than the
+# MuJoCo defaults (solref (0.02, 1), solimp (0.9, 0.95, 0.001)) that core/mjcf.py leaves on the
+# floor and robot geoms; set on the compiled model's floor and robot geoms (the ball has its
+# own <pair>s, unaffected). "stiff": the smallest time constant the 1 ms step allows (2 dt);
+# "firm": 5 ms, impedance 0.95-0.99.
+FLOORS = {"stiff floor": ((0.002, 1.0), (0.99, 0.999, 0.001)), "firm floor": ((0.005, 1.0), (0.95, 0.99, 0.001))}
+MUJOCO_DEFAULT_FLOOR = ((0.02, 1.0), (0.9, 0.95, 0.001))
 
 
-def stiff_floor(be) -> None:
-    """Prototype: MuJoCo's robot-floor contact stiff (STIFF_FLOOR_SOLREF / _SOLIMP) instead
-    of MuJoCo's default soft contact (solref 0.02 1, solimp 0.9 0.95 0.001) that
-    core/mjcf.py leaves on the floor and robot geoms."""
-    m = be.model
-    for g in range(m.ngeom):
-        if g == be._floor or m.geom_contype[g] == 2:  # the floor; the robot's colliding geoms (mjcf.ROBOT_BITS)
-            m.geom_solref[g] = STIFF_FLOOR_SOLREF
-            m.geom_solimp[g][:3] = STIFF_FLOOR_SOLIMP
+def floor_contact(setting: str):
+    """A `prepare` for a MuJoCo backend: its robot-floor contact set to FLOORS[setting]."""
+    solref, solimp = FLOORS[setting]
+
+    def prepare(be) -> None:
+        m = be.model
+        for g in range(m.ngeom):
+            if g == be._floor or m.geom_contype[g] == 2:  # the floor; the robot's colliding geoms (mjcf.ROBOT_BITS)
+                m.geom_solref[g] = solref
+                m.geom_solimp[g][:3] = solimp
+    return prepare
+
+
+stiff_floor = floor_contact("stiff floor")
 
 
 def _copy(obs: Observation) -> Observation:
@@ -74,10 +81,43 @@ class Step:
     """What one physics step did: the reference held, the actuator torques applied (from
     the state before the step) with their envelope, and the observation after it."""
 
-    __slots__ = ("q_ref", "tau_a", "lo", "hi", "thd", "obs")
+    __slots__ = ("q_ref", "tau_a", "lo", "hi", "thd", "obs", "feet")
 
-    def __init__(self, q_ref, tau_a, lo, hi, thd, obs):
+    def __init__(self, q_ref, tau_a, lo, hi, thd, obs, feet=None):
         self.q_ref, self.tau_a, self.lo, self.hi, self.thd, self.obs = q_ref, tau_a, lo, hi, thd, obs
+        self.feet = feet  # per foot (left, right): (contact points, total normal force N, largest point's share)
+
+
+def foot_loads(b):
+    """Each foot's floor contact after the last step, from the engine's own contact list:
+    (number of contact points, total normal force, the largest point's share of it)."""
+    pts = [[], []]
+    if b.name == "mujoco":
+        import mujoco
+        d, fr = b.data, np.zeros(6)
+        for i in range(d.ncon):
+            con = d.contact[i]
+            for k in (0, 1):
+                if {con.geom1, con.geom2} == {b._feet[k], b._floor}:
+                    mujoco.mj_contactForce(b.model, d, i, fr)
+                    pts[k].append(fr[0])
+    elif b.name == "pybullet":
+        for k in (0, 1):
+            for pt in b._p.getContactPoints(b.robot_id, b.floor_id, b._feet[k], -1, physicsClientId=b._client):
+                pts[k].append(pt[9])
+    elif b.name == "dart":
+        for c in b.world.getLastCollisionResult().getContacts():
+            names = {c.collisionObject1.getShapeFrame().asShapeNode().getBodyNodePtr().getName(),
+                     c.collisionObject2.getShapeFrame().asShapeNode().getBodyNodePtr().getName()}
+            for k, foot in enumerate(("l_foot", "r_foot")):
+                if names == {foot, "floor"}:
+                    pts[k].append(abs(float(np.asarray(c.force)[2])))
+    out = []
+    for p in pts:
+        n = np.asarray(p, float)
+        total = float(n.sum()) if len(n) else 0.0
+        out.append((int((n > 1e-6).sum()), total, float(n.max() / total) if total > 1e-6 else float("nan")))
+    return out
 
 
 def recording_backend(engine: str, window=(0.0, math.inf), pin=None):
@@ -115,7 +155,7 @@ def recording_backend(engine: str, window=(0.0, math.inf), pin=None):
                 if self._pinned is not None:
                     _restore_pin(self, self._pinned)
                 if rec:
-                    self.steps.append(Step(q_ref, tau_a, lo, hi, thd, _copy(self.observe())))
+                    self.steps.append(Step(q_ref, tau_a, lo, hi, thd, _copy(self.observe()), foot_loads(self)))
 
         def _time(self):
             if self.name == "mujoco":
@@ -238,6 +278,13 @@ def contact_analysis(steps: list[Step], i: int, side: int, servo, t_step0: float
     sf["max_yaw_rate"] = max(abs(x["yaw_rate"]) for x in sfs)
     sf["max_tilt_deg"] = max(x["tilt_deg"] for x in sfs)
     sf["min_low_z"] = min(x["low_z"] for x in sfs)
+    other = 1 - side  # the stance foot's floor load: points, and how much of it one point carries
+    loads = [steps[k].feet[other] for k in idx if steps[k].feet is not None]
+    if loads:
+        sf["points_at_contact"] = steps[i].feet[other][0]
+        sf["share_at_contact"] = steps[i].feet[other][2]
+        sf["max_share"] = float(np.nanmax([x[2] for x in loads]))
+        sf["one_corner_fraction"] = float(np.mean([x[2] > 0.9 for x in loads]))
     hy = names.index(("r" if side == LEFT else "l") + "_hip_yaw")  # the stance leg's hip yaw
     sf["hip_yaw_sat"] = float(np.mean([abs(abs(steps[k].tau_a[hy]) - servo.stall[hy]) < SAT_TOL or
                                        abs(steps[k].tau_a[hy] - steps[k].hi[hy]) < SAT_TOL or
@@ -252,6 +299,11 @@ def contact_analysis(steps: list[Step], i: int, side: int, servo, t_step0: float
         leg_qd=dict(zip(LEG_JOINTS, d["leg_qd"].tolist())), actuators=acts, stance=sf,
         trunk_pitch_rate=float(gy[1]), trunk_omega_world=omega.tolist(), trunk_angular_split=split, trunk_vel=np.asarray(obs.base_linvel).tolist(),
         tip_z=float(d["tip"][2]), trunk_z=float(obs.base_pos[2]))
+
+
+def _series(ts, v) -> dict:
+    """A speed series for the JSON and the plot: 0.1 ms and 0.1 mm/s."""
+    return dict(t=np.round(ts, 4).tolist(), v=np.round(v, 4).tolist())
 
 
 def tip_speed_series(steps: list[Step], side: int, t0: float):
@@ -289,7 +341,7 @@ def run_trial(engine: str, sc, kick, trial: int, prepare=None, label: str | None
     i = first_contact_index(be.steps, row.first_contact_time_s)
     out["contact"] = contact_analysis(be.steps, i, su.side, servo, t_step0)
     ts, v = tip_speed_series(be.steps, su.side, t_step0)
-    out["series"] = dict(t=ts.tolist(), v=v.tolist())
+    out["series"] = _series(ts, v)
     # the references the controller sent (one per control tick), for the open-loop replay
     out["_ticks"] = be.ticks
     out["_placed"] = be.placed
@@ -313,7 +365,7 @@ def _contact_from_steps(steps: list[Step], side: int, radius: float, ball_pos, t
     return None, float("nan")
 
 
-def open_loop(engine: str, source: dict, sc) -> dict:
+def open_loop(engine: str, source: dict, sc, prepare=None, label: str | None = None) -> dict:
     """`source`'s per-tick references played on `engine` from the same reset, the ball put
     where and when the source trial put it."""
     su, seed, t_c = source["_setup"]
@@ -321,6 +373,8 @@ def open_loop(engine: str, source: dict, sc) -> dict:
     t_step0 = float(su.plan.t0[su.kick_step])
     be = recording_backend(engine, window=(t_step0 - 0.02, t_c + 0.05))
     be.build(scene_for(sc))
+    if prepare is not None:
+        prepare(be)
     be.reset(initial_state(ctrl, su.plan, PARKED_BALL))
     servo = servo_params(ctrl.robot)
     (t_place, ball_pos), = source["_placed"]
@@ -334,13 +388,13 @@ def open_loop(engine: str, source: dict, sc) -> dict:
             break
         be.run_servo(q_ref, servo, n)
     i, fs = _contact_from_steps(be.steps, su.side, sc.ball.radius, ball_pos, t_place)
-    res = dict(engine=engine, source=source["engine"], case=source["case"], trial=source["trial"], foot_speed=fs)
+    res = dict(engine=label or engine, source=source["engine"], case=source["case"], trial=source["trial"], foot_speed=fs)
     if i is None:
         res["error"] = "no contact"
         return res
     res["contact"] = contact_analysis(be.steps, i, su.side, servo, t_step0)
     ts, v = tip_speed_series(be.steps, su.side, t_step0)
-    res["series"] = dict(t=ts.tolist(), v=v.tolist())
+    res["series"] = _series(ts, v)
     return res
 
 
@@ -371,10 +425,14 @@ def in_air(engine: str, source: dict, sc) -> dict:
     thd = {n: float(be.steps[k + 1].thd[acts.index(f"{p}_{n}")]) for n in ("thigh_pitch", "shank_pitch")}
     return dict(engine=engine, source=source["engine"], case=source["case"], trial=source["trial"],
                 speed_at_contact_time=float(v[k]), peak=float(v[:k + 1].max()),
-                leg_qd=dict(zip(LEG_JOINTS, qd.tolist())), thd=thd, series=dict(t=ts.tolist(), v=v.tolist()))
+                leg_qd=dict(zip(LEG_JOINTS, qd.tolist())), thd=thd, series=_series(ts, v))
 
 
 # -- the report -----------------------------------------------------------------------------
+def _vel_elevation(v) -> float:
+    return math.degrees(math.atan2(v[2], math.hypot(v[0], v[1])))
+
+
 def _mean(xs):
     xs = [x for x in xs if x is not None and math.isfinite(x)]
     return float(np.mean(xs)) if xs else float("nan")
@@ -406,9 +464,14 @@ def plot(results, openl, air, path: Path):
             for r in (x for x in openl if x["engine"] == e and x["case"] == case and x["source"] == "mujoco"
                       and "series" in x):
                 ax.plot(r["series"]["t"], r["series"]["v"], color=colours[e], lw=1.2, label=f"{e}, on the floor")
+            if e == "mujoco":
+                for r in (x for x in openl if x["engine"] == "mujoco, stiff floor" and x["case"] == case
+                          and x["source"] == "mujoco" and "series" in x):
+                    ax.plot(r["series"]["t"], r["series"]["v"], color="tab:purple", lw=1.2,
+                            label="mujoco with a stiff floor (prototype), on the floor")
             for r in (x for x in air if x["engine"] == e and x["case"] == case and x["source"] == "mujoco"):
-                ax.plot(r["series"]["t"], r["series"]["v"], color=colours[e], lw=1.0, ls="--",
-                        label=f"{e}, trunk pinned in the air")
+                ax.plot(r["series"]["t"], r["series"]["v"], color=colours[e], lw={"mujoco": 3.5, "pybullet": 2.2}.get(e, 1.0),
+                        ls="--", label=f"{e}, trunk pinned in the air (relative to the trunk)")
         ax.set_title(f"{case}: MuJoCo trial 0's q_ref played open loop on each engine")
         ax.set_xlabel("time from the kick step's start (s)")
         ax.set_ylabel("foot-tip speed (m/s)")
@@ -433,9 +496,9 @@ def write_report(results, openl, air, out: Path, args, wall: float, findings: st
              "(the tip's displacement over the step into contact / dt).", "",
              "## Foot-tip speed at first contact, decomposed (m/s, component along the tip velocity; mean over trials)", ""]
     parts = ["trunk linear", "trunk angular x lever", *LEG_JOINTS]
-    lines.append("| case | engine | N | distance (m) | elevation (deg) | fd speed (row) | sum of parts | "
-                 + " | ".join(parts) + " |")
-    lines.append("|---" * (6 + len(parts)) + "|")
+    lines.append("| case | engine | N | distance (m) | launch elevation (deg) | tip z (mm) | tip velocity elevation (deg) | "
+                 "fd speed (row) | sum of parts | " + " | ".join(parts) + " |")
+    lines.append("|---" * (8 + len(parts)) + "|")
     for case in CASES:
         for e in ENGINES:
             rs = [r for r in results if r["engine"] == e and r["case"] == case and "contact" in r]
@@ -443,7 +506,8 @@ def write_report(results, openl, air, out: Path, args, wall: float, findings: st
                 continue
             c = [r["contact"] for r in rs]
             lines.append(f"| {case} | {e} | {len(rs)} | {_mean([r['distance'] for r in rs]):.3f} | "
-                         f"{_mean([r['elevation'] for r in rs]):.1f} | {_mean([r['foot_speed_row'] for r in rs]):.3f} | "
+                         f"{_mean([r['elevation'] for r in rs]):.1f} | {_mean([x['tip_z'] for x in c]) * 1e3:.1f} | "
+                         f"{_mean([_vel_elevation(x['vec']) for x in c]):+.1f} | {_mean([r['foot_speed_row'] for r in rs]):.3f} | "
                          f"{_mean([x['speed'] for x in c]):.3f} | "
                          + " | ".join(f"{_mean([x['along'][p] for x in c]):+.3f}" for p in parts) + " |")
     lines += ["", "The same, differences to MuJoCo (engine minus MuJoCo, m/s):", "",
@@ -507,11 +571,15 @@ def write_report(results, openl, air, out: Path, args, wall: float, findings: st
               "Stance foot at contact: its centre's horizontal speed (slip), vertical speed, its lowest corner's "
               "height (negative: sunk into the floor), its yaw rate; over the kick step up to contact: the largest "
               "|yaw rate|, tilt and sink of the stance foot, and the fraction of steps the stance leg's hip-yaw servo "
-              "is on its envelope. Trunk: height, pitch rate (trunk frame), world angular velocity and linear velocity.", "",
+              "is on its envelope; its floor load (the engine's contact points and normal forces): the points and the "
+              "largest point's share of the normal force at contact, and the fraction of the kick step up to contact "
+              "in which one point carries more than 90 % (the foot stands on one corner). Trunk: height, pitch rate "
+              "(trunk frame), world angular velocity and linear velocity.", "",
               "| case | engine | stance slip (mm/s) | stance vz (mm/s) | stance lowest corner z (mm) | stance yaw rate (rad/s) | "
-              "max stance yaw rate | max stance tilt (deg) | deepest sink (mm) | stance hip-yaw saturated | trunk z (m) | "
+              "max stance yaw rate | max stance tilt (deg) | deepest sink (mm) | stance hip-yaw saturated | "
+              "stance points, largest share at contact | on one corner | trunk z (m) | "
               "trunk pitch rate (rad/s) | trunk omega x, y, z (rad/s, world) | trunk velocity x, y, z (m/s) | tip z (m) |",
-              "|---" * 15 + "|"]
+              "|---" * 17 + "|"]
     for case in CASES:
         for e in ENGINES:
             rs = [r["contact"] for r in results if r["engine"] == e and r["case"] == case and "contact" in r]
@@ -525,13 +593,17 @@ def write_report(results, openl, air, out: Path, args, wall: float, findings: st
                          f"{_mean([x['yaw_rate'] for x in sx]):+.3f} | {_mean([x['max_yaw_rate'] for x in sx]):.3f} | "
                          f"{_mean([x['max_tilt_deg'] for x in sx]):.2f} | {_mean([x['min_low_z'] for x in sx]) * 1e3:+.2f} | "
                          f"{_mean([x['hip_yaw_sat'] for x in sx]) * 100:.0f} % | "
+                         f"{_mean([x.get('points_at_contact', float('nan')) for x in sx]):.1f}, "
+                         f"{_mean([x.get('share_at_contact', float('nan')) for x in sx]):.2f} | "
+                         f"{_mean([x.get('one_corner_fraction', float('nan')) for x in sx]) * 100:.0f} % | "
                          f"{_mean([x['trunk_z'] for x in rs]):.4f} | {_mean([x['trunk_pitch_rate'] for x in rs]):+.3f} | "
                          f"{tw[0]:+.3f}, {tw[1]:+.3f}, {tw[2]:+.3f} | "
                          f"{tv[0]:+.3f}, {tv[1]:+.3f}, {tv[2]:+.3f} | {_mean([x['tip_z'] for x in rs]):.4f} |")
     lines += ["", "## Time series", "", "![foot-tip speed over the kick step](foot_speed.png)", "",
               "Top: every trial's foot-tip speed over the kick step (world; first contact marked). Bottom: MuJoCo "
               "trial 0's references played open loop on each engine, on the floor (solid) and with the trunk pinned "
-              "in the air (dashed).", ""]
+              "in the air (dashed; the three engines' dashed lines lie on top of each other). The 10 ms ripple is the "
+              "servo reference stepping at every 100 Hz control tick.", ""]
     lines += ["## Controlled experiment 1: the same q_ref, open loop, on every engine", "",
               "Trial 0's per-tick references (the controller's output on the source engine) played on each engine "
               "from the same reset, the ball placed where and when the source trial placed it. Rows: source of "
@@ -541,7 +613,7 @@ def write_report(results, openl, air, out: Path, args, wall: float, findings: st
               "knee_pitch | ankle_pitch | others | stance lowest z (mm) | trunk z (m) |", "|---" * 12 + "|"]
     for case in CASES:
         for src in ENGINES:
-            for e in ENGINES:
+            for e in (*ENGINES, "mujoco, stiff floor"):
                 r = next((x for x in openl if x["case"] == case and x["source"] == src and x["engine"] == e), None)
                 if r is None or "contact" not in r:
                     if r is not None:
@@ -570,38 +642,74 @@ def write_report(results, openl, air, out: Path, args, wall: float, findings: st
                              f"{r['leg_qd']['hip_pitch']:+.3f} | {r['leg_qd']['knee_pitch']:+.3f} | "
                              f"{r['thd']['thigh_pitch']:+.3f} | {r['thd']['shank_pitch']:+.3f} |")
     if proto:
-        lines += ["", "## Prototype: MuJoCo's robot-floor contact made stiff (not shipped)", "",
-                  f"The same trials on MuJoCo with the floor and robot geoms' solref {STIFF_FLOOR_SOLREF} and solimp "
-                  f"{STIFF_FLOOR_SOLIMP} (set on the compiled model by `stiff_floor`; shipped: MuJoCo's defaults, "
-                  "solref (0.02, 1), solimp (0.9, 0.95, 0.001)). Means over the trials; the ratio is the mean "
-                  "max_impulse distance over the mean waveform distance of these trials.", "",
-                  "| engine | case | N | distance (m) | foot at contact (m/s) | elevation (deg) | ball after contact (m/s) | "
+        n_proto = max(sum(1 for r in proto if r["engine"] == f"mujoco, {k}" and r["case"] == CASES[0]) for k in FLOORS)
+        lines += ["", "## Prototype: MuJoCo's robot-floor contact made stiffer (not shipped)", "",
+                  f"MuJoCo trials 0-{n_proto - 1} per case with the floor and robot geoms' contact set on the compiled "
+                  "model (`floor_contact`): " + "; ".join(f"{k}: solref {v[0]}, solimp {v[1]}" for k, v in FLOORS.items())
+                  + f"; shipped (`mujoco, default floor`): MuJoCo's defaults, solref {MUJOCO_DEFAULT_FLOOR[0]}, solimp "
+                  f"{MUJOCO_DEFAULT_FLOOR[1]}, which core/mjcf.py leaves on the floor and robot geoms. Means over the "
+                  "trials; the ratio is the mean max_impulse distance over the mean waveform distance. The last rows "
+                  "are reports/cross_engine/trials.csv (100 trials per case and engine, shipped physics) for reference.", "",
+                  "| engine | case | N | distance (m) | foot at contact (m/s) | launch elevation (deg) | tip z (mm) | "
+                  "ball after contact (m/s) | "
                   "trunk linear | trunk angular | hip_pitch | knee_pitch | deepest stance sink (mm) | max stance yaw rate "
-                  "(rad/s) | falls | ratio max_impulse / waveform |", "|---" * 15 + "|"]
-        every = list(results) + list(proto)
-        for e in [*ENGINES, "mujoco, stiff floor"]:
+                  "(rad/s) | stance on one corner | falls | ratio max_impulse / waveform |", "|---" * 17 + "|"]
+        for e in ["mujoco, default floor", *(f"mujoco, {k}" for k in FLOORS)]:
             dist = {}
             for case in CASES:
-                rs = [r for r in every if r["engine"] == e and r["case"] == case and "contact" in r]
+                rs = [r for r in proto if r["engine"] == e and r["case"] == case and "contact" in r]
                 dist[case] = _mean([r["distance"] for r in rs])
             for case in CASES:
-                rs = [r for r in every if r["engine"] == e and r["case"] == case and "contact" in r]
+                rs = [r for r in proto if r["engine"] == e and r["case"] == case and "contact" in r]
                 if not rs:
                     continue
                 c = [r["contact"] for r in rs]
                 ratio = dist["max_impulse"] / dist["waveform"] if case == "max_impulse" else float("nan")
                 lines.append(f"| {e} | {case} | {len(rs)} | {dist[case]:.3f} | {_mean([r['foot_speed_row'] for r in rs]):.3f} | "
-                             f"{_mean([r['elevation'] for r in rs]):.1f} | {_mean([r['ball_speed'] for r in rs]):.3f} | "
+                             f"{_mean([r['elevation'] for r in rs]):.1f} | {_mean([x['tip_z'] for x in c]) * 1e3:.1f} | "
+                             f"{_mean([r['ball_speed'] for r in rs]):.3f} | "
                              + " | ".join(f"{_mean([x['along'][p] for x in c]):+.3f}" for p in
                                           ("trunk linear", "trunk angular x lever", "hip_pitch", "knee_pitch"))
                              + f" | {_mean([x['stance']['min_low_z'] for x in c]) * 1e3:+.2f} | "
-                             f"{_mean([x['stance']['max_yaw_rate'] for x in c]):.3f} | {sum(bool(r['fell']) for r in rs)} | "
+                             f"{_mean([x['stance']['max_yaw_rate'] for x in c]):.3f} | "
+                             f"{_mean([x['stance'].get('one_corner_fraction', float('nan')) for x in c]) * 100:.0f} % | "
+                             f"{sum(bool(r['fell']) for r in rs)} | "
                              + (f"{ratio:.3f}" if math.isfinite(ratio) else "") + " |")
-    lines += ["", "## Commands", "", "```", f"python tools/foot_speed_decomposition.py --trials {args.trials} --out "
-              f"reports/cross_engine", "pytest tests/test_foot_speed_decomposition.py", "```", ""]
+        for e, rows in _csv_reference().items():
+            for case in CASES:
+                rs = rows.get(case, [])
+                if not rs:
+                    continue
+                ratio = (_mean([r["d"] for r in rows["max_impulse"]]) / _mean([r["d"] for r in rows["waveform"]])
+                         if case == "max_impulse" else float("nan"))
+                lines.append(f"| {e} (trials.csv) | {case} | {len(rs)} | {_mean([r['d'] for r in rs]):.3f} | "
+                             f"{_mean([r['v'] for r in rs]):.3f} | {_mean([r['el'] for r in rs]):.1f} | | "
+                             f"{_mean([r['b'] for r in rs]):.3f} | | | | | | | | {sum(r['fell'] for r in rs)} | "
+                             + (f"{ratio:.3f}" if math.isfinite(ratio) else "") + " |")
+    lines += ["", "## Commands", "", "```", f"python tools/foot_speed_decomposition.py --trials {args.trials} "
+              f"--proto-trials {args.proto_trials} --out reports/cross_engine --findings reports/cross_engine/foot_speed_findings.md",
+              "python tools/foot_speed_decomposition.py --from-json --out reports/cross_engine --findings reports/cross_engine/foot_speed_findings.md  "
+              "# the report again from foot_speed.json", "pytest tests/test_foot_speed_decomposition.py", "```", ""]
     if findings:
         lines += [findings.rstrip(), ""]
     (out / "foot_speed.md").write_text("\n".join(lines))
+
+
+def _csv_reference() -> dict:
+    """reports/cross_engine/trials.csv's kick rows (the 100-trial run), per engine and case."""
+    import csv
+    path = ROOT / "reports" / "cross_engine" / "trials.csv"
+    out: dict = {}
+    if not path.exists():
+        return out
+    with path.open() as fh:
+        for r in csv.DictReader(fh):
+            if r["case"] in CASES:
+                out.setdefault(r["backend"], {}).setdefault(r["case"], []).append(dict(
+                    d=float(r["ball_distance_m"]), v=float(r["foot_speed_at_contact_mps"]),
+                    el=float(r["launch_elevation_deg"]), b=float(r["ball_speed_after_contact_mps"]),
+                    fell=r["fell"] == "true"))
+    return out
 
 
 def _public(r):
@@ -615,6 +723,7 @@ def main(argv=None):
     ap.add_argument("--engines", default=",".join(ENGINES))
     ap.add_argument("--out", default=str(ROOT / "reports" / "cross_engine"))
     ap.add_argument("--findings", default=None, help="a markdown file appended to the report (the findings)")
+    ap.add_argument("--proto-trials", type=int, default=20, help="MuJoCo trials per case and floor setting (prototype)")
     ap.add_argument("--no-experiments", action="store_true")
     ap.add_argument("--from-json", action="store_true",
                     help="rewrite foot_speed.md and .png from --out's foot_speed.json (e.g. with new --findings)")
@@ -622,10 +731,10 @@ def main(argv=None):
     if args.from_json:
         out = Path(args.out)
         d = json.loads((out / "foot_speed.json").read_text())
-        args.trials = d["trials_per_case"]
+        args.trials, args.proto_trials = d["trials_per_case"], d.get("proto_trials", 0)
         findings = Path(args.findings).read_text() if args.findings else ""
         plot(d["trials"], d["open_loop"], d["in_air"], out / "foot_speed.png")
-        write_report(d["trials"], d["open_loop"], d["in_air"], out, args, d["wall_s"], findings, d["stiff_floor"],
+        write_report(d["trials"], d["open_loop"], d["in_air"], out, args, d["wall_s"], findings, d["floor_prototype"],
                      commit=d["commit"])
         print(f"rewrote {out / 'foot_speed.md'} from foot_speed.json")
         return 0
@@ -656,21 +765,28 @@ def main(argv=None):
                     air.append(air_r)
                     print(f"{case:12s} q_ref {src:9s} on {e:9s}: open loop foot {o['foot_speed']:.3f}; "
                           f"in the air {a['speed_at_contact_time']:.4f} (peak {a['peak']:.4f})", flush=True)
+                if "mujoco" in engines:
+                    o = open_loop("mujoco", source, sc, prepare=stiff_floor, label="mujoco, stiff floor")
+                    openl.append(o)
+                    print(f"{case:12s} q_ref {src:9s} on mujoco, stiff floor: open loop foot {o['foot_speed']:.3f}",
+                          flush=True)
     proto = []
     if not args.no_experiments and "mujoco" in engines:
         for case in CASES:
             kick = next(k for k in sc.kicks if k.name == case)
-            for trial in range(args.trials):
-                r = run_trial("mujoco", sc, kick, trial, prepare=stiff_floor, label="mujoco, stiff floor")
-                proto.append(r)
-                print(f"{case:12s} mujoco, stiff floor trial {trial}: distance {r['distance']:.3f} m, "
-                      f"foot {r['foot_speed_row']:.3f}, elev {r['elevation']:.1f} deg", flush=True)
+            for label, prepare in (("default floor", None), *((k, floor_contact(k)) for k in FLOORS)):
+                for trial in range(args.proto_trials):
+                    r = run_trial("mujoco", sc, kick, trial, prepare=prepare, label=f"mujoco, {label}")
+                    r.pop("series", None)
+                    proto.append(r)
+                    print(f"{case:12s} mujoco, {label} trial {trial}: distance {r['distance']:.3f} m, "
+                          f"foot {r['foot_speed_row']:.3f}, elev {r['elevation']:.1f} deg", flush=True)
     wall = time.perf_counter() - t0
     findings = Path(args.findings).read_text() if args.findings else ""
     plot(results, openl, air, out / "foot_speed.png")
     write_report(results, openl, air, out, args, wall, findings, proto)
     (out / "foot_speed.json").write_text(json.dumps(dict(
-        trials_per_case=args.trials, wall_s=wall, trials=[_public(r) for r in results], open_loop=openl, in_air=air, stiff_floor=[_public(r) for r in proto], commit=git_commit(),
+        trials_per_case=args.trials, proto_trials=args.proto_trials, wall_s=wall, trials=[_public(r) for r in results], open_loop=openl, in_air=air, floor_prototype=[_public(r) for r in proto], commit=git_commit(),
         engines={e: backend_info(e).version for e in engines}), default=float))
     print(f"wrote {out / 'foot_speed.md'} ({wall:.0f} s)")
     return 0
