@@ -10,6 +10,15 @@ from .robot import STRIKER_PARK, Geom, Link, Robot, Scene
 FLOOR_BITS = dict(contype=1, conaffinity=2)
 ROBOT_BITS = dict(contype=2, conaffinity=1)
 BALL_CONTACT_GEOMS = ("l_foot_geom", "r_foot_geom", "l_shank_geom", "r_shank_geom")
+# The robot's contact with the floor (floor and robot geoms alike, so MuJoCo's mix is this):
+# as firm as MuJoCo's soft contact runs stably at the 1 ms step, a 5 ms time constant, critically
+# damped, with an impedance of 0.95-0.99 over 1 mm. PyBullet and DART hold the feet rigidly; MuJoCo's
+# default (solref 0.02, a 20 ms spring) let the stance foot sink 1.4-2.3 mm and stay flat on 3-4
+# corners where the rigid floors let it rock onto one and spin, which moved the kicking foot's
+# speed at contact by up to 5 % and the paper's kick / waveform ratio from 1.04 to 0.90
+# (reports/cross_engine/foot_speed.md). 2 ms is at the stability limit (a rocking foot lifts and
+# sinks back 1.4 mm). The ball's contacts are its own (the <pair>s below).
+ROBOT_FLOOR_CONTACT = dict(solref="0.005 1", solimp="0.95 0.99 0.001")
 
 
 def _f(values) -> str:
@@ -21,7 +30,7 @@ def _attrs(**kw) -> str:
 
 
 def _geom_xml(g: Geom, friction: float) -> str:
-    bits = ROBOT_BITS if g.contact else dict(contype=0, conaffinity=0)
+    bits = dict(ROBOT_BITS, **ROBOT_FLOOR_CONTACT) if g.contact else dict(contype=0, conaffinity=0)
     rgba = "0.95 0.55 0.15 1" if "foot" in g.name else ("0.25 0.35 0.6 1" if g.contact else "0.7 0.7 0.75 1")
     common = dict(name=g.name, friction=f"{friction} 0 0", group=1 if g.contact else 2, rgba=rgba, **bits)
     if g.kind == "box":
@@ -114,7 +123,7 @@ def scene_mjcf(scene: Scene, solver: str = "Newton", iterations: int = 50, integ
   </asset>
   <worldbody>
     <light pos="2 -2 6" dir="-0.3 0.3 -1" directional="true" castshadow="false"/>
-    <geom {_attrs(name='floor', type='plane', size='60 60 0.1', material='turf', friction=f'{scene.foot_friction} 0 0', **FLOOR_BITS)}/>
+    <geom {_attrs(name='floor', type='plane', size='60 60 0.1', material='turf', friction=f'{scene.foot_friction} 0 0', **FLOOR_BITS, **ROBOT_FLOOR_CONTACT)}/>
 {_body_xml(robot, root, scene.foot_friction, '    ', fixed_base, base_height)}
     <body name="ball" pos="1 0 {ball.radius:.9g}">
       <freejoint name="ball_root"/>
