@@ -9,6 +9,8 @@
 """
 from __future__ import annotations
 
+import re
+
 import dataclasses
 from pathlib import Path
 
@@ -305,6 +307,10 @@ def test_scenario_robot_key(tmp_path):
     from kickbench.scenario import ScenarioError, load
     from kickbench.trials import scene_for
     text = SCENARIO.read_text().replace('[robot]\nname = "adult135_pk"\n', "")
+    # the tuned kick's explicit alpha_scale is adult135_pk's (4x the serial hip's tau_h): on the
+    # serial robot its swing would leave the hip's range, which the parser refuses; drop it
+    text = re.sub(r'\[\[kick\]\]\nname = "max_impulse_tuned".*?(?=\n\[|\Z)', "", text, flags=re.S)
+    assert 'max_impulse_tuned' not in text
     p0 = tmp_path / "serial.toml"
     p0.write_text(text)
     assert load(p0).robot == "adult135" and load(SCENARIO).robot == "adult135_pk"
