@@ -34,26 +34,16 @@ from typing import Any
 import numpy as np
 
 from .base import Observation
+from .mjx_backend import FIDELITY as MJX_FIDELITY
 from .mjx_backend import MjxBackend
 
-FIDELITY: dict[str, str] = {
-    "armature": "as MuJoCo: child-link inertia about the joint axis (core.mjcf.compile_scene)",
-    "joint damping": "native; explicit by default (Euler, eulerdamp off), implicit with implicitfast or eulerdamp",
-    "joint friction loss": "native frictionloss constraint",
-    "joint limits": "native soft limit constraints",
-    "restitution": "as MuJoCo: the ball's soft contact from its pressure and a drop test (core.calibration)",
-    "friction combination": "explicit ball <pair>s (turf friction); robot-floor uses the geoms' friction",
-    "rolling friction": "off (condim 3); rolling resistance is the core turf model's force and torque",
+# MJX's, but for the contact solver: MuJoCo Warp's, with the contact pool bounded per world
+FIDELITY: dict[str, str] = dict(MJX_FIDELITY, **{
     "contact model": "soft, elliptic cone, impratio 10, MuJoCo Warp's Newton (or CG) with the MJX backend's fixed "
                      "small iteration budget, float32; contacts and constraint rows bounded per world by the "
-                     "scene's maximum (no overflow)",
-    "contact duration": "as MuJoCo: soft, about 9 ms, so a driven foot keeps pushing the ball during it "
-                        "(PyBullet, DART: one impulse)",
-    "impact friction": "as MuJoCo (the same compiled pairs): the ball-robot tangential constraint settles in 2 ms, "
-                       "so an impact stops the slip like rigid-body friction",
-}
+                     "scene's maximum (no overflow)"})
 
-INSTALL_HINT = "pip install 'kickbench[warp]' (warp-lang >= 1.20; MuJoCo Warp comes with mujoco-mjx >= 3.17)"
+INSTALL_HINT = "pip install 'kickbench[warp]' (MuJoCo Warp comes with mujoco-mjx >= 3.17, warp-lang with its [warp] extra)"
 
 # MuJoCo Warp prints a line from the device for every world and step that reaches its solver's
 # iteration cap. With the fixed small budget (MjxOptions.iterations, float32) that is nearly every
