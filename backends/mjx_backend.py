@@ -62,6 +62,7 @@ FIDELITY: dict[str, str] = {
     "restitution": "as MuJoCo: the ball's soft contact from its pressure and a drop test (core.calibration)",
     "friction combination": "explicit ball <pair>s (turf friction); robot-floor uses the geoms' friction",
     "rolling friction": "off (condim 3); rolling resistance is the core turf model's force and torque",
+    "robot-floor contact": "firm soft contact (core.mjcf.ROBOT_FLOOR_CONTACT: solref 0.005, solimp 0.95-0.99 over 1 mm; PyBullet and DART: rigid); MuJoCo's default 20 ms contact let the stance foot sink 1.4-2.3 mm and moved the kicking foot's speed by up to 5 % (reports/cross_engine/foot_speed.md)",
     "contact model": "soft, elliptic cone, impratio 10, Newton (or CG) with a fixed small iteration budget, float32",
     "contact duration": "as MuJoCo: soft, about 9 ms, so a driven foot keeps pushing the ball during it "
                         "(PyBullet, DART: one impulse)",
@@ -656,15 +657,18 @@ class MjxBackend(Backend):
         k = int(np.argmax(s))
         return mm.body_names[k], float(np.sqrt(s[k]))
 
+    def _contacts(self) -> tuple[np.ndarray, np.ndarray]:
+        """(geom pairs (n, 2), penetrating (n,)) of the single-trial state's contacts."""
+        c = self._d._impl.contact
+        return np.asarray(c.geom), np.asarray(c.dist) < 0.0
+
     def observe(self) -> Observation:
         mm = self.mjx_model
         self._need_reset()
         d = self._d
         qpos, qvel = np.asarray(d.qpos, float), np.asarray(d.qvel, float)
         rq, rd = mm.root_q, mm.root_d
-        c = d._impl.contact
-        geom = np.asarray(c.geom)
-        pen = np.asarray(c.dist) < 0.0
+        geom, pen = self._contacts()
         contact = np.zeros(2, bool)
         for k, g in enumerate(mm.feet):
             hit = ((geom[:, 0] == g) & (geom[:, 1] == mm.floor)) | ((geom[:, 1] == g) & (geom[:, 0] == mm.floor))

@@ -33,7 +33,6 @@ from typing import Any
 
 import numpy as np
 
-from .base import Observation
 from .mjx_backend import FIDELITY as MJX_FIDELITY
 from .mjx_backend import MjxBackend
 
@@ -132,28 +131,12 @@ class WarpBackend(MjxBackend):
         s.update(engine=self.engine_version(), graph_mode=getattr(mode, "name", str(mode)).lower())
         return s
 
-    def observe(self) -> Observation:
-        """As MjxBackend.observe, with the foot-floor contacts from MuJoCo Warp's contact
-        pool (one world: the first nacon contacts)."""
-        mm = self.mjx_model
-        self._need_reset()
+    def _contacts(self) -> tuple[np.ndarray, np.ndarray]:
+        """MjxBackend.observe's contacts from MuJoCo Warp's contact pool (one world: the
+        first nacon contacts)."""
         w = self._d._impl
         n = int(np.asarray(w.nacon).reshape(-1)[0])
-        geom = np.asarray(w.contact__geom)[:n]
-        pen = np.asarray(w.contact__dist)[:n] < 0.0
-        contact = np.zeros(2, bool)
-        for k, g in enumerate(mm.feet):
-            hit = ((geom[:, 0] == g) & (geom[:, 1] == mm.floor)) | ((geom[:, 1] == g) & (geom[:, 0] == mm.floor))
-            contact[k] = bool(np.any(hit & pen))
-        d = self._d
-        qpos, qvel = np.asarray(d.qpos, float), np.asarray(d.qvel, float)
-        rq, rd = mm.root_q, mm.root_d
-        bp, bv, bw = self.ball_state()
-        return Observation(
-            t=float(d.time), joint_q=qpos[mm.qadr], joint_qd=qvel[mm.dadr],
-            base_pos=qpos[rq:rq + 3].copy(), base_quat=qpos[rq + 3:rq + 7].copy(),
-            base_linvel=qvel[rd:rd + 3].copy(), gyro=qvel[rd + 3:rd + 6].copy(),
-            ball_pos=bp, ball_vel=bv, ball_angvel=bw, foot_contact=contact)
+        return np.asarray(w.contact__geom)[:n], np.asarray(w.contact__dist)[:n] < 0.0
 
 
 __all__ = ["FIDELITY", "WarpBackend"]
