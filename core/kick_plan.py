@@ -5,25 +5,30 @@ knee modifier. `derive_max_impulse` sets each from the robot description, the se
 model and the controller's own inverse kinematics, plus one number from the paper, the
 kick step's f_g = 0.7 Hz, as the single-support time the robot may spend on one leg:
 
-1. Knee modifier: Eq. 9's foot circle makes the knee flex as the leg swings forward
-   (dq_knee / dtheta = kappa at theta_k, from the IK). knee_gain = -kappa holds the knee
-   still at impact: the leg meets the ball rigid, and on parallel legs the thigh and shank
-   actuators then turn at the same rate, so neither reaches its no-load speed first.
-2. Kinematic ratio: the hip joint turns c = |dq_hip / dtheta| times as fast as Eq. 9's
-   swing angle; every actuator's rate along the swing is A (dq / dtheta) theta_dot.
-3. Eq. 4 at the kick speed: a constant acceleration up to omega_k needs I_l c alpha_k of
-   hip torque at every speed up to c omega_k; the torque-speed line leaves least at the
-   end, so tau_h = hip_swing_torque(c omega_k) less the leg's gravity torque at theta_k,
-   and alpha_k = tau_h / (c I_l).
-4. omega_k: the faster the kick, the smaller alpha_k (the line falls to zero at no-load
+1. Kinematic ratio: Eq. 9's foot circle makes the knee flex as the leg swings forward
+   (dq_knee / dtheta = kappa at theta_k, from the IK); with the knee held, the hip joint
+   turns c = |dq_hip / dtheta| times as fast as the swing angle, and every actuator's
+   rate along the swing is A (dq / dtheta) theta_dot.
+2. Eq. 4 at the kick speed, for the hip (it carries the whole leg: the paper's
+   constraint): a constant acceleration up to omega_k needs I_l c alpha_k of hip torque
+   at every speed up to c omega_k; the torque-speed line leaves least at the end, so
+   tau_h = hip_swing_torque(c omega_k) less the leg's gravity torque at theta_k, and
+   alpha_k = tau_h / (c I_l).
+3. omega_k: the faster the kick, the smaller alpha_k (the line falls to zero at no-load
    speed) and the longer t_k (Eq. 10). omega_k is the fastest swing whose t_k fits 1 / f_g.
+4. Knee modifier: the knee's constraints are relaxed (it moves only the shank and foot),
+   and the paper asks for peak hip and knee velocities at impact, synchronised through
+   the modifier. knee_gain = -kappa - e: the knee extends at e per unit swing angle, e
+   the smallest that brings an actuator moving the knee to its no-load speed when the
+   swing reaches omega_k (`knee_drive`; on parallel legs the shank actuator, hip pitch +
+   knee), within the knee's range over the whole swing. e = 0 would hold the knee.
 5. theta_ext: the Continue phase covers the ball position's uncertainty (the paper's
    reason for it): two standard deviations of the placement noise along the lever R.
 """
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
@@ -39,6 +44,8 @@ class PlanDerivation:
 
     kappa: float  # dq_knee / dtheta at theta_k from the IK (knee flex rate per swing angle)
     knee_gain: float
+    knee_extension: float  # e: the knee's extension rate per unit swing angle at impact (knee_drive)
+    knee_limited: bool  # e cut by the knee's range (else an actuator moving the knee is at no-load at omega_k)
     c_hip: float  # |dq_hip / dtheta| at theta_k
     actuator_ratio: float  # largest |actuator rate| / theta_dot along the swing, knee held
     omega_ceiling: float  # swing rate at which the fastest actuator reaches its no-load speed, rad/s
@@ -101,8 +108,11 @@ def leg_gravity_torque(robot, side: str, q_full: np.ndarray) -> float:
 
 
 def derive_max_impulse(robot, side: str, q_pose: np.ndarray, r_b: float, x_b: float, z_h: float, foot_y: float,
-                       placement_sd: float, f_g: float = PAPER_KICK_STEP_HZ) -> tuple[MaxImpulseKick, PlanDerivation]:
-    """The paper's kick for a ball x_b ahead of the foot tip, from the robot model."""
+                       placement_sd: float, f_g: float = PAPER_KICK_STEP_HZ,
+                       lift: float = 0.0) -> tuple[MaxImpulseKick, PlanDerivation]:
+    """The paper's kick for a ball x_b ahead of the foot tip, from the robot model.
+    `lift`: the kick step's own swing height (kick_gait.kick_lift), for the knee drive's
+    floor clearance."""
     from .robot import JOINT_NAMES, leg_joint_indices
     from .servo import hip_swing_torque, servo_params
     if x_b <= r_b:
@@ -152,10 +162,100 @@ def derive_max_impulse(robot, side: str, q_pose: np.ndarray, r_b: float, x_b: fl
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if fits(mid) else (lo, mid)
     tau_h, kick = plan(lo)
-    return kick, PlanDerivation(kappa=kappa, knee_gain=-kappa, c_hip=c_hip, actuator_ratio=float(act_rate[motor].max()),
+    q_rate[legs] = rates  # the knee held (rates[3] = 0)
+    extension, limited = knee_drive(robot, side, A, q_rate, np.asarray(servo.no_load, float), kick, foot_y, lift)
+    kick = replace(kick, knee_gain=-kappa - extension)
+    return kick, PlanDerivation(kappa=kappa, knee_gain=kick.knee_gain, knee_extension=extension, knee_limited=limited,
+                                c_hip=c_hip, actuator_ratio=float(act_rate[motor].max()),
                                 omega_ceiling=ceiling, leg_inertia=inertia, gravity_torque=tau_g, tau_h=tau_h,
                                 omega_k=kick.omega_k, alpha_k=kick.alpha_k, theta_ext=theta_ext, t_k=kick.t_k,
                                 f_g=1.0 / kick.t_k)
+
+
+KNEE_MARGIN = 0.05  # rad the driven knee keeps from its straight stop over the swing
+
+
+def knee_drive(robot, side: str, A: np.ndarray, q_rate: np.ndarray, no_load: np.ndarray, kick: MaxImpulseKick,
+               foot_y: float, lift: float = 0.0) -> tuple[float, bool]:
+    """(e, limited): the knee extension per unit swing angle at impact that brings the first
+    actuator moving the knee to its no-load speed when the swing reaches kick.omega_k.
+
+    q_rate: joint rates per unit swing rate with the knee held (the hip's share only). An
+    actuator a turns at (A q_rate)_a - A[a, knee] e per unit swing rate; extension (e > 0)
+    speeds up the ones whose knee share adds to their hip share (adult135_pk's shank, hip
+    pitch + knee) and, on a serial leg, the knee's own servos from rest. e is the smallest
+    that puts one of them at its no-load speed, cut so that the knee, IK plus modifier,
+    stays KNEE_MARGIN inside its range from the kick's start to theta_post and the foot's
+    sole does not dip below the floor the stance stands on (`limited`): an extending knee
+    lowers the foot, and on a serial leg also pitches its toe down (adult135_pk's linkage
+    keeps the foot flat), checked from the impact to theta_post with the kick step's own
+    swing height `lift` (m, the gait's raised cosine over a single support of t_k)."""
+    from .robot import JOINT_NAMES
+    knee = JOINT_NAMES.index(f"{side[0]}_knee_pitch")
+    base = A @ q_rate
+    share = A[:, knee]
+    candidates = []
+    for a in np.flatnonzero(np.isfinite(no_load) & (np.abs(share) > 1e-9)):
+        # |base_a - share_a e| omega_k = no_load_a with e >= 0 on the branch that grows |rate|
+        if abs(base[a]) > 1e-12 and -share[a] * np.sign(base[a]) <= 0.0:
+            continue  # extension slows this actuator down
+        e = (no_load[a] / kick.omega_k - abs(base[a])) / abs(share[a])
+        if e >= 0.0:
+            candidates.append(e)
+    e = min(candidates) if candidates else 0.0
+    # the knee's range: q_knee(theta) + (knee_gain) theta over [theta_pre or 0, theta_post], knee_gain = -kappa(theta_k) - e
+    lo_knee, hi_knee = robot.joint(f"{side[0]}_knee_pitch").lower, robot.joint(f"{side[0]}_knee_pitch").upper
+    kappa = float(swing_rates(side, kick.theta_k, kick.z_h, kick.r_b, foot_y)[3])
+    ends = (kick.theta_pre, kick.theta_post) if kick.prepare else (0.0, kick.theta_post)
+    limited = False
+    for th in ends:
+        if th == 0.0:
+            continue
+        q_knee = float(swing_pose(side, th, kick.z_h, kick.r_b, foot_y)[3])
+        # extension lowers the knee for th > 0 (towards its straight stop) and raises it for th < 0
+        room = (q_knee - kappa * th - lo_knee - KNEE_MARGIN) / th if th > 0 else \
+            (hi_knee - KNEE_MARGIN - q_knee + kappa * th) / -th
+        if room < e:
+            e, limited = max(room, 0.0), True
+    # From the impact to theta_post, where the extension is largest, the sole must clear the
+    # floor: Eq. 9 and the kick step's own lift (a raised cosine over the single support,
+    # which lasts t_k) carry it; before the impact the extension is small (even the held
+    # knee's foot dips below the standing sole plane by a millimetre early in the swing).
+    from .kicks import max_impulse_angle
+    p = kick.param(0.0)
+    t_post = kick.t_impact + kick.t_ext + kick.omega_k / kick.alpha_k
+    times = np.linspace(kick.t_impact, min(t_post, kick.t_k), 21)
+    thetas = [float(max_impulse_angle(np, p, float(t))[0]) for t in times]
+    carry = [lift * 0.5 * (1.0 - math.cos(2.0 * math.pi * t / kick.t_k)) for t in times]
+    flat = any(a.linkage and any(j == knee for j, _ in a.row) for a in robot.actuators)
+
+    def clears(ext):
+        return min(_lowest_sole(side, th, kick, foot_y, (-kappa - ext) * th, flat) + up
+                   for th, up in zip(thetas, carry)) >= 0.0
+
+    if not clears(e):
+        lo, hi = 0.0, e
+        for _ in range(40):
+            lo, hi = ((lo + hi) / 2, hi) if clears((lo + hi) / 2) else (lo, (lo + hi) / 2)
+        e, limited = lo, True
+    return float(e), limited
+
+
+def _lowest_sole(side: str, theta: float, kick: MaxImpulseKick, foot_y: float, dknee: float, flat: bool) -> float:
+    """Height (m) of the foot box's lowest bottom corner above the standing sole plane,
+    the foot on Eq. 9's circle at theta with dknee added to the knee (the ankle pitch
+    following it when a linkage keeps the foot flat)."""
+    from .kinematics import leg_fk, standing_ankle
+    from .robot import ANKLE_TO_SOLE, FOOT_LENGTH, FOOT_WIDTH, FOOT_X_OFFSET
+    q = swing_pose(side, theta, kick.z_h, kick.r_b, foot_y)
+    q[3] += dknee
+    if flat:
+        q[4] -= dknee
+    ankle, rot = leg_fk(np, q)
+    base = standing_ankle(side, kick.z_h, foot_y)[2] - ANKLE_TO_SOLE  # the sole plane, hip frame
+    corners = [rot @ np.array([FOOT_X_OFFSET + sx * FOOT_LENGTH / 2, sy * FOOT_WIDTH / 2, -ANKLE_TO_SOLE])
+               for sx in (-1, 1) for sy in (-1, 1)]
+    return float(min(ankle[2] + c[2] for c in corners) - base)
 
 
 
@@ -257,7 +357,7 @@ def _inertia_tensor(robot, names, q: dict, point) -> np.ndarray:
 def derive_directional(robot, side: str, q_pose: np.ndarray, r_b: float, x_b: float, z_h: float, foot_y: float,
                        placement_sd: float, f_g: float = PAPER_KICK_STEP_HZ, direction: float = 0.0,
                        clearance: float = FOOT_CLEARANCE, foot_yaw: float = 0.0,
-                       hold_knee: bool | None = None) -> tuple[MaxImpulseKick, DirectionalDerivation]:
+                       hold_knee: bool | None = None, lift: float = 0.0) -> tuple[MaxImpulseKick, DirectionalDerivation]:
     """The paper's kick towards `direction` (rad: 0 forward, pi/2 sideways outwards), the
     ball x_b from the foot's strike point (`strike_point`) along it, from the robot model.
 
@@ -278,7 +378,10 @@ def derive_directional(robot, side: str, q_pose: np.ndarray, r_b: float, x_b: fl
       Prepare keeps `clearance` to the stance foot (the foot moves R sin|theta_pre|
       sin(direction) towards it), and whose swing from theta_pre to theta_post keeps every
       leg joint (knee modifier included) inside the robot's limits, hip roll above all.
-    - theta_ext and the knee modifier as in derive_max_impulse.
+    - theta_ext as in derive_max_impulse; the knee modifier too for a forward kick
+      (direction 0, the foot straight: the knee drive, `knee_drive`). A turned swing holds
+      the knee at impact: the knee extends the foot in the leg's own sagittal plane, off a
+      turned target (not measured there).
     `foot_yaw` (phi, rad, outwards, 0 .. direction) turns the kicking foot about its ankle
     for the kick (the hip yaw, the leg chain's first joint, takes it; the foot shifted out by
     core.kicks.yaw_widening so its inner edge stays where the straight foot's was): the
@@ -407,9 +510,13 @@ def derive_directional(robot, side: str, q_pose: np.ndarray, r_b: float, x_b: fl
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if not failure(mid) else (lo, mid)
     alpha, kick = plan(lo)
+    extension, knee_limited = 0.0, False
+    if hold_knee and beta == 0.0 and yaw == 0.0:  # forward: the sagittal plan's knee drive
+        extension, knee_limited = knee_drive(robot, side, A, q_rate, no_load, kick, foot_y, lift)
+        kick = replace(kick, knee_gain=-kappa - extension)
     i_l = inertia_path / (c_swing * c_swing)
     return kick, DirectionalDerivation(
-        kappa=kappa, knee_gain=kick.knee_gain, c_hip=c_swing, actuator_ratio=float(act_rate[motor].max()),
+        kappa=kappa, knee_gain=kick.knee_gain, knee_extension=extension, knee_limited=knee_limited, c_hip=c_swing, actuator_ratio=float(act_rate[motor].max()),
         omega_ceiling=ceiling, leg_inertia=i_l, gravity_torque=float(sum(weight[j] * abs(rates[j]) for j in range(3))) / c_swing,
         tau_h=alpha * c_swing * i_l, omega_k=kick.omega_k, alpha_k=kick.alpha_k, theta_ext=theta_ext, t_k=kick.t_k,
         f_g=1.0 / kick.t_k, direction=float(direction), beta=beta, swing_axis=tuple(float(v) for v in w_leg / c_swing),

@@ -46,7 +46,8 @@ def plan_kick(sc: Scenario, kick: KickApproach, controller: Controller, x_b: flo
     cfg = controller.config
     if kick.plan == "robot":
         return derive_max_impulse(controller.robot, kick.leg, controller.standing_pose(), sc.ball.radius, x_b,
-                                  cfg.hip_height, cfg.gait.foot_y, sc.placements.noise, kick.kick_step_hz)[0]
+                                  cfg.hip_height, cfg.gait.foot_y, sc.placements.noise, kick.kick_step_hz,
+                                  sc.kick_gait.kick_lift)[0]
     return kicks.plan_max_impulse(kick.leg, controller.standing_pose(), sc.ball.radius, x_b, cfg.hip_height,
                                   kick.omega_k, kick.theta_ext, kick.knee_gain, kick.alpha_scale,
                                   robot=controller.robot)
@@ -64,7 +65,7 @@ def plan_directional(sc: Scenario, kick: KickApproach, controller: Controller, x
     phi = foot_yaw_for(controller.robot, kick.leg, direction) if foot_yaw else 0.0
     return derive_directional(controller.robot, kick.leg, controller.standing_pose(), sc.ball.radius, x_b,
                               cfg.hip_height, cfg.gait.foot_y, sc.placements.noise, kick.kick_step_hz,
-                              direction, foot_yaw=phi)
+                              direction, foot_yaw=phi, lift=sc.kick_gait.kick_lift)
 
 
 FOOT_YAW = False  # the shipped directional plan turns the swing plane alone; True yaws the kicking foot (measured, docs/kicks.md: it does not pay)

@@ -11,18 +11,18 @@ import pytest
 from kickbench.core import kick_plan, kicks
 from kickbench.core.controller import Controller, ControllerConfig
 from kickbench.core.kinematics import hip_point, leg_fk
-from kickbench.core.robot import ADULT135, ADULT135_PK, ANKLE_TO_SOLE, FOOT_X_OFFSET, build_adult135_pk
+from kickbench.core.robot import ADULT135, ADULT135_PK, ANKLE_TO_SOLE, FOOT_X_OFFSET, NO_LOAD_SPEED, build_adult135_pk
 from kickbench.core.servo import hip_swing_torque
 from kickbench.scenario import ScenarioError, load, parse
 
 R_B, X_B, SD = 0.11, 0.20, 0.01
 
 
-def derive(robot, x_b=X_B, f_g=0.7, sd=SD):
+def derive(robot, x_b=X_B, f_g=0.7, sd=SD, lift=0.0):
     ctrl = Controller(ControllerConfig(), robot=robot)
     cfg = ctrl.config
     return kick_plan.derive_max_impulse(robot, "right", ctrl.standing_pose(), R_B, x_b, cfg.hip_height,
-                                        cfg.gait.foot_y, sd, f_g)
+                                        cfg.gait.foot_y, sd, f_g, lift)
 
 
 def test_swing_pose_puts_the_ankle_on_eq9_circle():
@@ -54,13 +54,41 @@ def test_the_plan_is_eq4_on_the_torque_line_and_fills_the_kick_step(robot):
     assert k.theta_ext == pytest.approx(2 * SD / (k.z_h - R_B))
 
 
-def test_knee_modifier_holds_the_knee_at_impact():
-    k, d = derive(ADULT135_PK)
-    theta_k = k.theta_k
-    z_h = k.z_h
-    rates = kick_plan.swing_rates("right", theta_k, z_h, R_B, 0.10)
-    assert rates[3] > 0.1  # Eq. 9's circle flexes the knee as the leg swings forward
-    assert rates[3] + k.knee_gain == pytest.approx(0.0, abs=1e-9) and d.kappa == pytest.approx(rates[3])
+def test_knee_drive_brings_the_shank_actuator_to_its_no_load_speed_at_impact():
+    """adult135_pk: the knee extends so that the shank actuator (hip pitch + knee) turns at
+    its no-load speed when the swing reaches omega_k; the thigh (hip pitch) stays below it."""
+    k, d = derive(ADULT135_PK, lift=0.045)
+    rates = kick_plan.swing_rates("right", k.theta_k, k.z_h, R_B, 0.10)
+    assert rates[3] > 0.1 and d.kappa == pytest.approx(rates[3])  # Eq. 9's circle flexes the knee
+    hip, knee = rates[2], rates[3] + k.knee_gain  # joint rates per unit swing rate at impact
+    assert knee < 0 and d.knee_extension == pytest.approx(-knee) and not d.knee_limited
+    assert abs(hip + knee) * k.omega_k == pytest.approx(NO_LOAD_SPEED, rel=1e-9)  # the shank actuator
+    assert abs(hip) * k.omega_k < NO_LOAD_SPEED  # the thigh actuator, the hip's feasible plan
+    # the knee drive does not touch the hip's plan (omega_k, alpha_k, the budget)
+    k0, _ = derive(ADULT135_PK)
+    assert (k.omega_k, k.alpha_k, k.t_k) == (k0.omega_k, k0.alpha_k, k0.t_k)
+
+
+def test_knee_drive_keeps_the_sole_off_the_floor():
+    """A serial knee extending pitches the foot toe down: the drive is cut where the lowest
+    sole corner, carried by Eq. 9 and the kick step's lift, would touch the floor from the
+    impact on; without the lift it is cut further, and never below holding the knee."""
+    from kickbench.core.kicks import max_impulse_angle
+    k, d = derive(ADULT135, lift=0.045)
+    k0, d0 = derive(ADULT135, lift=0.0)
+    assert d.knee_limited and d0.knee_limited and 0.0 <= d0.knee_extension < d.knee_extension
+    p = k.param(0.0)
+    for t in np.linspace(k.t_impact, k.t_impact + k.t_ext + k.omega_k / k.alpha_k, 9):
+        th = float(max_impulse_angle(np, p, float(t))[0])
+        carry = 0.045 * 0.5 * (1 - math.cos(2 * math.pi * t / k.t_k))
+        assert kick_plan._lowest_sole("right", th, k, 0.10, k.knee_gain * th, False) + carry >= -1e-6
+    # 1 % more extension than the cut would touch it somewhere
+    more = dataclasses.replace(k, knee_gain=k.knee_gain - 0.01 * d.knee_extension)
+    touches = [kick_plan._lowest_sole("right", float(max_impulse_angle(np, p, float(t))[0]), more, 0.10,
+                                      more.knee_gain * float(max_impulse_angle(np, p, float(t))[0]), False)
+               + 0.045 * 0.5 * (1 - math.cos(2 * math.pi * t / k.t_k))
+               for t in np.linspace(k.t_impact, k.t_impact + k.t_ext + k.omega_k / k.alpha_k, 21)]
+    assert min(touches) < 0.0
 
 
 def test_more_hip_torque_gives_a_faster_kick_and_a_longer_budget_too():
