@@ -65,7 +65,7 @@ FIDELITY: dict[str, str] = {
     "robot-floor contact": "firm soft contact (core.mjcf.ROBOT_FLOOR_CONTACT: solref 0.005, solimp 0.95-0.99 over 1 mm; PyBullet and DART: rigid); MuJoCo's default 20 ms contact let the stance foot sink 1.4-2.3 mm and moved the kicking foot's speed by up to 5 % (reports/cross_engine/foot_speed.md)",
     "contact model": "soft, elliptic cone, impratio 10, Newton (or CG) with a fixed small iteration budget, float32",
     "contact duration": "as MuJoCo: soft, about 9 ms, so a driven foot keeps pushing the ball during it "
-                        "(PyBullet, DART: one impulse)",
+                        "(PyBullet, DART: the stepped spring, 9.8 ms: core.robot.stepped_ball_contact)",
     "impact friction": "as MuJoCo (the same compiled pairs): the ball-robot tangential constraint settles in 2 ms, "
                        "so an impact stops the slip like rigid-body friction",
 }

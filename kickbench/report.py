@@ -67,6 +67,12 @@ def _frame(rows: list[TrialRow]):
     return pd.DataFrame([r.__dict__ for r in rows])
 
 
+def _pct(p: float) -> str:
+    """A rate as a percentage; below 10 % with one decimal, so that the upper bound of 0 falls
+    in 1024 trials reads 0.4 %, not 0 %."""
+    return f"{p:.0%}" if p == 0.0 or p >= 0.1 else f"{p:.1%}"
+
+
 def kick_table(df) -> list[str]:
     header = ["backend", "case", "approach", "N", "mean / SD (m)", "min", "max", "falls", "fall rate (95 % CI)",
               "missed", "errors", "launch (m/s)", "peak foot (m/s)", "kick step (Hz)"]
@@ -80,7 +86,7 @@ def kick_table(df) -> list[str]:
         rows.append([backend, case, approach, n,
                      f"{_f(d.mean() if len(d) else math.nan)} / {_f(d.std(ddof=1) if len(d) > 1 else math.nan)}",
                      _f(d.min() if len(d) else math.nan), _f(d.max() if len(d) else math.nan), falls,
-                     f"{falls / n:.0%} ({lo:.0%}–{hi:.0%})", int((~g.contact).sum()), int((~g.ok).sum()),
+                     f"{_pct(falls / n)} ({_pct(lo)}–{_pct(hi)})", int((~g.contact).sum()), int((~g.ok).sum()),
                      _f(ok.launch_speed_mps.mean()), _f(ok.peak_foot_speed_mps.mean()), _f(ok.kick_step_hz.mean())])
     return markdown(header, rows)
 
