@@ -42,7 +42,7 @@ def test_report_contains_the_expected_numbers(fixture_dir):
     out = write_report(fixture_dir)
     text = out.read_text()
     assert "| mujoco | waveform | waveform | 4 | 3.00 / 0.82 | 2.00 | 4.00 | 0 |" in text
-    assert "| mujoco | max_impulse | max_impulse | 4 | 6.00 / 0.82 | 5.00 | 7.00 | 1 | 25% (5%–70%) |" in text
+    assert "| mujoco | max_impulse | max_impulse | 4 | 6.00 / 0.82 | 5.00 | 7.00 | 1 | 25% (4.6%–70%) |" in text
     assert "| mujoco | max_impulse | 6.00 | 3.00 | 2.00 |" in text  # ratio of means
     assert "7.53 / 0.42" in text and "5.28 / 0.31" in text  # the paper's Table I beside ours
     assert "mujoco 9.9.9" in text and "abc123" in text  # header from the rows
@@ -114,3 +114,11 @@ def test_report_shows_each_backends_recorded_settings(fixture_dir):
     assert "| solver | Newton |" in section and "| iterations | 4 |" in section
     (fixture_dir / "run.json").write_text(json.dumps({}))
     assert "## mujoco settings" not in write_report(fixture_dir).read_text()  # nothing recorded, nothing shown
+
+
+def test_small_fall_rates_keep_a_decimal():
+    """0 falls in 1024 trials has a 95 % upper bound of 0.37 %: it must not print as 0 %."""
+    from kickbench.report import _pct, wilson
+    lo, hi = wilson(0, 1024)
+    assert (_pct(lo), _pct(hi)) == ("0%", "0.4%")
+    assert _pct(0.25) == "25%" and _pct(0.046) == "4.6%" and _pct(0.1) == "10%"
