@@ -12,7 +12,7 @@ thigh and shank actuators (adult135_pk's hip pitch and hip pitch + knee) it repo
 - optionally (--feedforward) the same trials with NimbRo's velocity feed-forward (the servo's
   D term on qd_ref - qd: core.servo's qd_ref, the reference's rate between control ticks).
 
-    python tools/swing_budget.py [--engines mujoco] [--trials 1] [--feedforward 3] [--out reports/paper_table1]
+    python tools/swing_budget.py [--engines mujoco] [--trials 1] [--feedforward 3] [--out reports/swing_budget]
 
 Writes swing_budget.md and swing_budget.json in --out.
 """
@@ -161,7 +161,7 @@ def main(argv=None):
     ap.add_argument("--cases", default=",".join(CASES))
     ap.add_argument("--trials", type=int, default=1)
     ap.add_argument("--feedforward", type=int, default=0, help="trials per case with and without feed-forward (MuJoCo)")
-    ap.add_argument("--out", default=str(ROOT / "reports" / "paper_table1"))
+    ap.add_argument("--out", default=str(ROOT / "reports" / "swing_budget"))  # make run replaces reports/paper_table1
     args = ap.parse_args(argv)
     sc = load(args.scenario)
     out = Path(args.out)
