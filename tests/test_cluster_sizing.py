@@ -1,16 +1,17 @@
 """tools/cluster_sizing.py: trials x measured seconds per trial, from a committed run."""
-import importlib.util
 from pathlib import Path
 
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-spec = importlib.util.spec_from_file_location("cluster_sizing", REPO / "tools" / "cluster_sizing.py")
-cs = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(cs)
 
 
-def test_sizing_is_cells_times_measured_seconds():
+@pytest.fixture(scope="module")
+def cs(load_tool):
+    return load_tool("cluster_sizing")
+
+
+def test_sizing_is_cells_times_measured_seconds(cs):
     per_case, per_backend = cs.seconds_per_trial(REPO / "reports" / "cross_engine")
     assert set(per_backend) == {"mujoco", "pybullet", "dart"}
     s = cs.sizing(REPO / "scenarios" / "paper_table1.toml", ["mujoco"], 3, per_case, per_backend)
@@ -19,7 +20,7 @@ def test_sizing_is_cells_times_measured_seconds():
     assert s["cpu_s"]["mujoco"] == pytest.approx(3 * sum(per_case[("mujoco", c)] for c in cases))
 
 
-def test_cli_prints_one_row_per_scenario(capsys):
+def test_cli_prints_one_row_per_scenario(cs, capsys):
     assert cs.main(["--measured", str(REPO / "reports" / "cross_engine"), "--trials", "2",
                     str(REPO / "scenarios" / "paper_table1.toml"), str(REPO / "scenarios" / "walking_kick.toml")]) == 0
     rows = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("| paper") or ln.startswith("| walking")]

@@ -3,7 +3,6 @@ decomposed into the trunk's linear and angular motion and each kicking-leg joint
 qd_j * dtip/dq_j, adds up to the measured tip velocity (one MuJoCo trial of paper_table1)."""
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
 
 import numpy as np
@@ -13,11 +12,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
-def fsd():
-    spec = importlib.util.spec_from_file_location("foot_speed_decomposition", ROOT / "tools" / "foot_speed_decomposition.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+def fsd(load_tool):
+    return load_tool("foot_speed_decomposition")
 
 
 def test_decomposition_sums_to_the_measured_tip_velocity(fsd):

@@ -4,7 +4,6 @@ no-load speed and uses a small share of the impulse its torque-speed line offers
 plan spends most of its short swing on the line."""
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
 
 import pytest
@@ -15,10 +14,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
-def budget():
-    spec = importlib.util.spec_from_file_location("swing_budget", ROOT / "tools" / "swing_budget.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+def budget(load_tool):
+    mod = load_tool("swing_budget")
     from kickbench.scenario import load
     sc = load(ROOT / "scenarios" / "paper_table1.toml")
     return {name: mod.budget("mujoco", sc, name, 0) for name in ("max_impulse", "max_impulse_as_written")}

@@ -56,7 +56,7 @@ def test_colliding_seed_derivations_raise():
     tuning.check_disjoint({"a": [1, 2, 3], "b": [4, 5]})
 
 
-def test_too_few_trials_and_bad_grids_are_refused(capsys):
+def test_too_few_trials_and_bad_grids_are_refused(capsys, load_tool):
     sc = load(SCENARIO)
     with pytest.raises(tuning.TuningError, match="at least 5"):
         tuning.tune(sc, "waveform", trials=4)
@@ -65,10 +65,7 @@ def test_too_few_trials_and_bad_grids_are_refused(capsys):
     with pytest.raises(tuning.TuningError, match="KEY one of"):
         tuning.parse_grid_overrides("waveform", ["omega_k=3.0"])
     assert tuning.parse_grid_overrides("waveform", ["forward=0.1,0.15"]) == {"forward": [0.1, 0.15]}
-    import importlib.util
-    spec = importlib.util.spec_from_file_location("tune_kick", ROOT / "tools" / "tune_kick.py")
-    cli = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(cli)
+    cli = load_tool("tune_kick")
     with pytest.raises(SystemExit) as e:
         cli.main(["--trials", "2"])
     assert e.value.code == 2 and "at least 5 trials" in capsys.readouterr().err
