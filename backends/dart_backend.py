@@ -98,6 +98,8 @@ FIDELITY: dict[str, str] = {
     "collision detector (ball)": "none: the ball and striker have no collision aspect; their contacts come from "
                                  "the description's primitive shapes (_sphere_geom), including a gap up to "
                                  f"{BALL_SPECULATIVE_DISTANCE * 1e3:.0f} mm (PyBullet's speculative contact)",
+    "robot-floor contact": "rigid (the hard contact above); MuJoCo and MJX: a firm soft contact, solref 0.005 "
+                           "(core.mjcf.ROBOT_FLOOR_CONTACT), where their default 20 ms one let the stance foot sink",
     "collision detector": "robot-floor: Bullet (native capsules; FCL would replace capsules by spheres)",
     "capsule": "CapsuleShape (height = cylinder part, as in core.urdf)",
     "contact duration": "a compliant ball contact of 9-10 steps (the stepped spring: 9.8 ms; a real ball: 8-12 ms; MuJoCo's soft "

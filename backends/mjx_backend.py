@@ -45,7 +45,7 @@ from ..core import sanity
 from ..core.controller import Controller, ControllerConfig
 from ..core.gait import Plan
 from ..core.kinematics import quat_to_mat
-from ..core.mjcf import BALL_CONTACT_GEOMS
+from ..core.mjcf import BALL_CONTACT_GEOMS, ROBOT_FLOOR_FIDELITY
 from ..core.robot import JOINT_NAMES, Robot, Scene
 from ..core.sanity import FALL_HEIGHT, FALL_TILT  # noqa: F401  (re-exported)
 from ..core.servo import ServoParams, servo_params
@@ -62,7 +62,7 @@ FIDELITY: dict[str, str] = {
     "restitution": "as MuJoCo: the ball's soft contact from its pressure and a drop test (core.calibration)",
     "friction combination": "explicit ball <pair>s (turf friction); robot-floor uses the geoms' friction",
     "rolling friction": "off (condim 3); rolling resistance is the core turf model's force and torque",
-    "robot-floor contact": "firm soft contact (core.mjcf.ROBOT_FLOOR_CONTACT: solref 0.005, solimp 0.95-0.99 over 1 mm; PyBullet and DART: rigid); MuJoCo's default 20 ms contact let the stance foot sink 1.4-2.3 mm and moved the kicking foot's speed by up to 5 % (reports/cross_engine/foot_speed.md)",
+    "robot-floor contact": ROBOT_FLOOR_FIDELITY,
     "contact model": "soft, elliptic cone, impratio 10, Newton (or CG) with a fixed small iteration budget, float32",
     "contact duration": "as MuJoCo: soft, about 9 ms, so a driven foot keeps pushing the ball during it "
                         "(PyBullet, DART: the stepped spring, 9.8 ms: core.robot.stepped_ball_contact)",

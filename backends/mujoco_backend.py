@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 
-from ..core.mjcf import compile_scene
+from ..core.mjcf import ROBOT_FLOOR_FIDELITY, compile_scene
 from ..core.kinematics import quat_to_mat
 from ..core.robot import JOINT_NAMES, STRIKER_PARK, Scene
 from ..core.servo import ServoHold, ServoParams
@@ -28,7 +28,7 @@ FIDELITY: dict[str, str] = {
                    "0.58-0.63 for drops from 0.15 to 1.4 m (tools/physics_study.py)",
     "friction combination": "explicit ball <pair>s (turf friction); robot-floor uses the geoms' friction",
     "rolling friction": "off (condim 3); rolling resistance is the core turf model's force and torque",
-    "robot-floor contact": "firm soft contact (core.mjcf.ROBOT_FLOOR_CONTACT: solref 0.005, solimp 0.95-0.99 over 1 mm; PyBullet and DART: rigid); MuJoCo's default 20 ms contact let the stance foot sink 1.4-2.3 mm and moved the kicking foot's speed by up to 5 % (reports/cross_engine/foot_speed.md)",
+    "robot-floor contact": ROBOT_FLOOR_FIDELITY,
     "contact model": "soft, elliptic cone with impratio 10 (sliding friction within a few % of Coulomb), "
                      "Newton solver, 50 iterations, 1 ms step",
     "impact friction": "the ball-robot pairs' tangential constraint settles in 2 ms (solreffriction), so an "

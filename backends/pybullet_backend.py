@@ -92,6 +92,8 @@ FIDELITY: dict[str, str] = {
     "contact model": "robot-floor: hard velocity-level LCP (sequential impulse) with ERP position correction; "
                      "ball (turf, feet, shanks, striker): the compliant contact above, with Coulomb friction as "
                      "hard rows bounded by mu times its normal force; MuJoCo: soft convex contact",
+    "robot-floor contact": "rigid (the hard contact above); MuJoCo and MJX: a firm soft contact, solref 0.005 "
+                           "(core.mjcf.ROBOT_FLOOR_CONTACT), where their default 20 ms one let the stance foot sink",
     "capsule": "native capsule",
     "linear/angular body damping": "set to 0 (PyBullet default 0.04)",
     "contact duration": "a compliant ball contact of 9-10 steps (the stepped spring: 9.8 ms; a real ball: 8-12 ms; MuJoCo's soft "

@@ -33,6 +33,7 @@ from dataclasses import asdict, dataclass, replace
 import numpy as np
 
 from .kicks import MaxImpulseKick, leg_inertia
+from .robot import ANKLE_TO_SOLE, FOOT_LENGTH, FOOT_WIDTH, FOOT_X_OFFSET
 
 G = 9.81
 PAPER_KICK_STEP_HZ = 0.7  # Ficht & Behnke 2024: "slowing down f_g from 2.4 Hz to 0.7 Hz"
@@ -162,8 +163,8 @@ def derive_max_impulse(robot, side: str, q_pose: np.ndarray, r_b: float, x_b: fl
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if fits(mid) else (lo, mid)
     tau_h, kick = plan(lo)
-    q_rate[legs] = rates  # the knee held (rates[3] = 0)
-    extension, limited = knee_drive(robot, side, A, q_rate, np.asarray(servo.no_load, float), kick, foot_y, lift)
+    extension, limited = knee_drive(robot, side, A, q_rate, np.asarray(servo.no_load, float), kick, kappa, foot_y,
+                                    lift)
     kick = replace(kick, knee_gain=-kappa - extension)
     return kick, PlanDerivation(kappa=kappa, knee_gain=kick.knee_gain, knee_extension=extension, knee_limited=limited,
                                 c_hip=c_hip, actuator_ratio=float(act_rate[motor].max()),
@@ -176,11 +177,12 @@ KNEE_MARGIN = 0.05  # rad the driven knee keeps from its straight stop over the 
 
 
 def knee_drive(robot, side: str, A: np.ndarray, q_rate: np.ndarray, no_load: np.ndarray, kick: MaxImpulseKick,
-               foot_y: float, lift: float = 0.0) -> tuple[float, bool]:
+               kappa: float, foot_y: float, lift: float = 0.0) -> tuple[float, bool]:
     """(e, limited): the knee extension per unit swing angle at impact that brings the first
     actuator moving the knee to its no-load speed when the swing reaches kick.omega_k.
 
-    q_rate: joint rates per unit swing rate with the knee held (the hip's share only). An
+    q_rate: joint rates per unit swing rate with the knee held (the hip's share only);
+    kappa: the IK's knee rate per unit swing angle at theta_k, which the modifier cancels. An
     actuator a turns at (A q_rate)_a - A[a, knee] e per unit swing rate; extension (e > 0)
     speeds up the ones whose knee share adds to their hip share (adult135_pk's shank, hip
     pitch + knee) and, on a serial leg, the knee's own servos from rest. e is the smallest
@@ -204,8 +206,8 @@ def knee_drive(robot, side: str, A: np.ndarray, q_rate: np.ndarray, no_load: np.
             candidates.append(e)
     e = min(candidates) if candidates else 0.0
     # the knee's range: q_knee(theta) + (knee_gain) theta over [theta_pre or 0, theta_post], knee_gain = -kappa(theta_k) - e
-    lo_knee, hi_knee = robot.joint(f"{side[0]}_knee_pitch").lower, robot.joint(f"{side[0]}_knee_pitch").upper
-    kappa = float(swing_rates(side, kick.theta_k, kick.z_h, kick.r_b, foot_y)[3])
+    joint = robot.joint(f"{side[0]}_knee_pitch")
+    lo_knee, hi_knee = joint.lower, joint.upper
     ends = (kick.theta_pre, kick.theta_post) if kick.prepare else (0.0, kick.theta_post)
     limited = False
     for th in ends:
@@ -222,16 +224,19 @@ def knee_drive(robot, side: str, A: np.ndarray, q_rate: np.ndarray, no_load: np.
     # which lasts t_k) carry it; before the impact the extension is small (even the held
     # knee's foot dips below the standing sole plane by a millimetre early in the swing).
     from .kicks import max_impulse_angle
+    from .kinematics import standing_ankle
     p = kick.param(0.0)
     t_post = kick.t_impact + kick.t_ext + kick.omega_k / kick.alpha_k
     times = np.linspace(kick.t_impact, min(t_post, kick.t_k), 21)
     thetas = [float(max_impulse_angle(np, p, float(t))[0]) for t in times]
     carry = [lift * 0.5 * (1.0 - math.cos(2.0 * math.pi * t / kick.t_k)) for t in times]
+    poses = [swing_pose(side, th, kick.z_h, kick.r_b, foot_y) for th in thetas]  # the IK once, not per bisection step
+    sole = standing_ankle(side, kick.z_h, foot_y)[2] - ANKLE_TO_SOLE  # the standing sole plane, hip frame
     flat = any(a.linkage and any(j == knee for j, _ in a.row) for a in robot.actuators)
 
     def clears(ext):
-        return min(_lowest_sole(side, th, kick, foot_y, (-kappa - ext) * th, flat) + up
-                   for th, up in zip(thetas, carry)) >= 0.0
+        return min(_lowest_sole(q, (-kappa - ext) * th, flat) - sole + up
+                   for q, th, up in zip(poses, thetas, carry)) >= 0.0
 
     if not clears(e):
         lo, hi = 0.0, e
@@ -241,21 +246,20 @@ def knee_drive(robot, side: str, A: np.ndarray, q_rate: np.ndarray, no_load: np.
     return float(e), limited
 
 
-def _lowest_sole(side: str, theta: float, kick: MaxImpulseKick, foot_y: float, dknee: float, flat: bool) -> float:
-    """Height (m) of the foot box's lowest bottom corner above the standing sole plane,
-    the foot on Eq. 9's circle at theta with dknee added to the knee (the ankle pitch
-    following it when a linkage keeps the foot flat)."""
-    from .kinematics import leg_fk, standing_ankle
-    from .robot import ANKLE_TO_SOLE, FOOT_LENGTH, FOOT_WIDTH, FOOT_X_OFFSET
-    q = swing_pose(side, theta, kick.z_h, kick.r_b, foot_y)
+_SOLE_CORNERS = np.array([[FOOT_X_OFFSET + sx * FOOT_LENGTH / 2, sy * FOOT_WIDTH / 2, -ANKLE_TO_SOLE]
+                          for sx in (-1, 1) for sy in (-1, 1)])  # the foot box's bottom corners, ankle frame
+
+
+def _lowest_sole(q_leg: np.ndarray, dknee: float, flat: bool) -> float:
+    """Height (m, hip frame) of the foot box's lowest bottom corner for leg joints q_leg with
+    dknee added to the knee (the ankle pitch following it when a linkage keeps the foot flat)."""
+    from .kinematics import leg_fk
+    q = np.array(q_leg, float)
     q[3] += dknee
     if flat:
         q[4] -= dknee
     ankle, rot = leg_fk(np, q)
-    base = standing_ankle(side, kick.z_h, foot_y)[2] - ANKLE_TO_SOLE  # the sole plane, hip frame
-    corners = [rot @ np.array([FOOT_X_OFFSET + sx * FOOT_LENGTH / 2, sy * FOOT_WIDTH / 2, -ANKLE_TO_SOLE])
-               for sx in (-1, 1) for sy in (-1, 1)]
-    return float(min(ankle[2] + c[2] for c in corners) - base)
+    return float(ankle[2] + np.min(_SOLE_CORNERS @ rot.T[:, 2]))
 
 
 
@@ -512,7 +516,7 @@ def derive_directional(robot, side: str, q_pose: np.ndarray, r_b: float, x_b: fl
     alpha, kick = plan(lo)
     extension, knee_limited = 0.0, False
     if hold_knee and beta == 0.0 and yaw == 0.0:  # forward: the sagittal plan's knee drive
-        extension, knee_limited = knee_drive(robot, side, A, q_rate, no_load, kick, foot_y, lift)
+        extension, knee_limited = knee_drive(robot, side, A, q_rate, no_load, kick, kappa, foot_y, lift)
         kick = replace(kick, knee_gain=-kappa - extension)
     i_l = inertia_path / (c_swing * c_swing)
     return kick, DirectionalDerivation(

@@ -19,6 +19,10 @@ BALL_CONTACT_GEOMS = ("l_foot_geom", "r_foot_geom", "l_shank_geom", "r_shank_geo
 # (reports/cross_engine/foot_speed.md). 2 ms is at the stability limit (a rocking foot lifts and
 # sinks back 1.4 mm). The ball's contacts are its own (the <pair>s below).
 ROBOT_FLOOR_CONTACT = dict(solref="0.005 1", solimp="0.95 0.99 0.001")
+# What the FIDELITY of MuJoCo and MJX says about it (PyBullet and DART name their rigid floor)
+ROBOT_FLOOR_FIDELITY = ("firm soft contact (core.mjcf.ROBOT_FLOOR_CONTACT: solref 0.005, solimp 0.95-0.99 over 1 mm; "
+                        "PyBullet and DART: rigid); MuJoCo's default 20 ms contact let the stance foot sink "
+                        "1.4-2.3 mm and moved the kicking foot's speed by up to 5 % (reports/cross_engine/foot_speed.md)")
 
 
 def _f(values) -> str:

@@ -74,21 +74,25 @@ def test_knee_drive_keeps_the_sole_off_the_floor():
     sole corner, carried by Eq. 9 and the kick step's lift, would touch the floor from the
     impact on; without the lift it is cut further, and never below holding the knee."""
     from kickbench.core.kicks import max_impulse_angle
+    from kickbench.core.kinematics import standing_ankle
     k, d = derive(ADULT135, lift=0.045)
     k0, d0 = derive(ADULT135, lift=0.0)
     assert d.knee_limited and d0.knee_limited and 0.0 <= d0.knee_extension < d.knee_extension
     p = k.param(0.0)
-    for t in np.linspace(k.t_impact, k.t_impact + k.t_ext + k.omega_k / k.alpha_k, 9):
+    sole = standing_ankle("right", k.z_h, 0.10)[2] - ANKLE_TO_SOLE
+
+    def clearance(t, kick):  # the lowest sole corner above the floor, carried by the kick step's lift
         th = float(max_impulse_angle(np, p, float(t))[0])
-        carry = 0.045 * 0.5 * (1 - math.cos(2 * math.pi * t / k.t_k))
-        assert kick_plan._lowest_sole("right", th, k, 0.10, k.knee_gain * th, False) + carry >= -1e-6
+        q = kick_plan.swing_pose("right", th, kick.z_h, R_B, 0.10)
+        return (kick_plan._lowest_sole(q, kick.knee_gain * th, False) - sole
+                + 0.045 * 0.5 * (1 - math.cos(2 * math.pi * t / kick.t_k)))
+
+    t_post = k.t_impact + k.t_ext + k.omega_k / k.alpha_k
+    for t in np.linspace(k.t_impact, t_post, 9):
+        assert clearance(t, k) >= -1e-6
     # 1 % more extension than the cut would touch it somewhere
     more = dataclasses.replace(k, knee_gain=k.knee_gain - 0.01 * d.knee_extension)
-    touches = [kick_plan._lowest_sole("right", float(max_impulse_angle(np, p, float(t))[0]), more, 0.10,
-                                      more.knee_gain * float(max_impulse_angle(np, p, float(t))[0]), False)
-               + 0.045 * 0.5 * (1 - math.cos(2 * math.pi * t / k.t_k))
-               for t in np.linspace(k.t_impact, k.t_impact + k.t_ext + k.omega_k / k.alpha_k, 21)]
-    assert min(touches) < 0.0
+    assert min(clearance(t, more) for t in np.linspace(k.t_impact, t_post, 21)) < 0.0
 
 
 def test_more_hip_torque_gives_a_faster_kick_and_a_longer_budget_too():

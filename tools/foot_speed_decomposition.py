@@ -315,7 +315,9 @@ def tip_speed_series(steps: list[Step], side: int, t0: float):
 
 
 # -- the trials ----------------------------------------------------------------------------
-def run_trial(engine: str, sc, kick, trial: int, prepare=None, label: str | None = None) -> dict:
+def run_trial(engine: str, sc, kick, trial: int, prepare=None, label: str | None = None, keep_steps: bool = False) -> dict:
+    """One trial on a recording backend; with `keep_steps` its recorded physics steps too
+    (`_steps`: tools/swing_budget.py)."""
     case_index = len(sc.walks) + [k.name for k in sc.kicks].index(kick.name)
     seed = trial_seed(sc, case_index, 0, trial)
     ctrl = controller_for(sc)
@@ -347,6 +349,8 @@ def run_trial(engine: str, sc, kick, trial: int, prepare=None, label: str | None
     out["_placed"] = be.placed
     out["_setup"] = (su, seed, row.first_contact_time_s)
     out["_start"] = next((s.obs for s in be.steps if s.obs.t >= t_step0 - 1e-9), None)
+    if keep_steps:
+        out["_steps"] = be.steps
     return out
 
 

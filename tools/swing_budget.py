@@ -35,7 +35,7 @@ import foot_speed_decomposition as fsd  # noqa: E402
 
 from kickbench.backends.registry import backend_info, get_backend  # noqa: E402
 from kickbench.core.servo import servo_params  # noqa: E402
-from kickbench.kick_trial import run_kick, setup_kick  # noqa: E402
+from kickbench.kick_trial import run_kick  # noqa: E402
 from kickbench.results import git_commit  # noqa: E402
 from kickbench.scenario import load  # noqa: E402
 from kickbench.seeds import trial_seed  # noqa: E402
@@ -52,25 +52,21 @@ def _case(sc, name):
 
 
 def budget(engine: str, sc, name: str, trial: int) -> dict:
-    """One trial's swing: actuator rates at contact, impulse given and offered, saturation."""
-    kick, case_index = _case(sc, name)
-    seed = trial_seed(sc, case_index, 0, trial)
-    ctrl = controller_for(sc)
-    su = setup_kick(sc, kick, ctrl, 0, seed)
-    t0 = float(su.plan.t0[su.kick_step])
-    be = fsd.recording_backend(engine, window=(t0, t0 + su.step_duration))
-    be.build(scene_for(sc))
-    row, _, su = run_kick(be, sc, kick, 0, trial, seed, controller=ctrl, trace=True)
-    servo = servo_params(ctrl.robot)
+    """One trial's swing (foot_speed_decomposition's recorded trial): actuator rates at
+    contact, impulse given and offered, saturation."""
+    kick, _ = _case(sc, name)
+    r = fsd.run_trial(engine, sc, kick, trial, keep_steps=True)
+    out = dict(engine=engine, case=name, trial=trial, distance=r["distance"], foot=r["foot_speed_row"],
+               fell=bool(r["fell"]))
+    if "error" in r:
+        out["error"] = r["error"]
+        return out
+    su = r["_setup"][0]
+    servo = servo_params(controller_for(sc).robot)
     names = list(servo.names)
     p = "l" if su.side == 0 else "r"
-    out = dict(engine=engine, case=name, trial=trial, distance=row.ball_distance_m,
-               foot=row.foot_speed_at_contact_mps, fell=bool(row.fell))
-    if not (row.contact and math.isfinite(row.first_contact_time_s)):
-        out["error"] = "no contact"
-        return out
-    swing = [s for s in be.steps if su.t_kick_start <= s.obs.t <= row.first_contact_time_s + 1e-9]
-    dt = be.timestep
+    swing = [s for s in r["_steps"] if r["t_single"] <= s.obs.t <= r["t_contact"] + 1e-9]
+    dt = sc.timestep
     acts = {}
     for lab in ("thigh_pitch", "shank_pitch"):
         a = names.index(f"{p}_{lab}")
@@ -87,33 +83,30 @@ def budget(engine: str, sc, name: str, trial: int) -> dict:
     return out
 
 
-class _FeedForward:
-    """A backend that feeds the servo the reference's rate between control ticks (qd_ref)."""
+def feedforward_backend(engine: str):
+    """`engine`'s backend feeding the servo the reference's rate between control ticks (qd_ref)."""
+    cls = type(get_backend(engine))
 
-    @staticmethod
-    def make(engine: str):
-        cls = type(get_backend(engine))
+    class FeedForward(cls):
+        def reset(self, state):
+            super().reset(state)
+            self._prev = None
 
-        class FeedForward(cls):
-            def reset(self, state):
-                super().reset(state)
-                self._prev = None
+        def run_servo(self, q_ref, servo, n_steps, qd_ref=None, tau_ff=None):
+            q_ref = np.asarray(q_ref, float)
+            if self._prev is not None:
+                qd_ref = (q_ref - self._prev) / (n_steps * self.timestep)
+            self._prev = q_ref.copy()
+            super().run_servo(q_ref, servo, n_steps, qd_ref, tau_ff)
 
-            def run_servo(self, q_ref, servo, n_steps, qd_ref=None, tau_ff=None):
-                q_ref = np.asarray(q_ref, float)
-                if self._prev is not None:
-                    qd_ref = (q_ref - self._prev) / (n_steps * self.timestep)
-                self._prev = q_ref.copy()
-                super().run_servo(q_ref, servo, n_steps, qd_ref, tau_ff)
-
-        return FeedForward()
+    return FeedForward()
 
 
 def feedforward(engine: str, sc, name: str, trials: int) -> dict:
     kick, case_index = _case(sc, name)
     ctrl = controller_for(sc)
     res = {}
-    for label, be in (("off", get_backend(engine)), ("on", _FeedForward.make(engine))):
+    for label, be in (("off", get_backend(engine)), ("on", feedforward_backend(engine))):
         be.build(scene_for(sc))
         rows = [run_kick(be, sc, kick, 0, t, trial_seed(sc, case_index, 0, t), controller=ctrl) for t in range(trials)]
         res[label] = dict(distance=float(np.mean([r.ball_distance_m for r in rows])),
