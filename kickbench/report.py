@@ -92,12 +92,21 @@ def kick_table(df) -> list[str]:
 
 
 def ratio_table(df) -> list[str]:
-    """Each maximum-impulse case against the waveform rows of the same backend."""
+    """Each maximum-impulse case against the waveform rows of the same backend and, where
+    the waveform was kicked towards several target directions (the omnidirectional
+    scenario), of the same direction: pooling them would compare a 90 deg kick with the
+    forward waveform's distance too."""
     header = ["backend", "maximum-impulse case", "mean (m)", "mean waveform (m)", "ratio", "95 % bootstrap CI", "paper"]
     rows = []
+    wave = df[(df.approach == "waveform") & df.ok]
+    directions = wave.target_direction_deg.astype(float).fillna(0.0) if "target_direction_deg" in df else None
+    by_direction = directions is not None and directions.nunique() > 1
     for (backend, case), g in df[df.approach == "max_impulse"].groupby(["backend", "case"], sort=True):
         a = g[g.ok].ball_distance_m.to_numpy(float)
-        b = df[(df.backend == backend) & (df.approach == "waveform") & df.ok].ball_distance_m.to_numpy(float)
+        same = wave.backend == backend
+        if by_direction:
+            same &= np.isclose(directions, float(g.target_direction_deg.astype(float).fillna(0.0).mean()))
+        b = wave[same].ball_distance_m.to_numpy(float)
         r, lo, hi = bootstrap_ratio(a, b)
         rows.append([backend, case, _f(a.mean() if len(a) else math.nan), _f(b.mean() if len(b) else math.nan), _f(r),
                      f"{_f(lo)}–{_f(hi)}", f"{PAPER_RATIO:.2f}"])

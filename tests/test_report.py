@@ -122,3 +122,25 @@ def test_small_fall_rates_keep_a_decimal():
     lo, hi = wilson(0, 1024)
     assert (_pct(lo), _pct(hi)) == ("0%", "0.4%")
     assert _pct(0.25) == "25%" and _pct(0.046) == "4.6%" and _pct(0.1) == "10%"
+
+
+def test_directional_kicks_are_compared_with_the_waveform_of_their_own_direction():
+    """In the omnidirectional scenario each swung kick is set beside the waveform kicked
+    towards the same target: a 90 deg kick against the pooled waveform of every direction
+    would borrow the forward waveform's distance."""
+    import pandas as pd
+
+    from kickbench.report import ratio_table
+    rows = []
+    for deg, wave, omni in ((0, 4.0, 5.0), (90, 0.5, 1.5)):
+        for i in range(4):
+            rows.append(dict(backend="mujoco", case=f"waveform@{deg}", approach="waveform", ok=True,
+                             ball_distance_m=wave, target_direction_deg=float(deg)))
+            rows.append(dict(backend="mujoco", case=f"omni@{deg}", approach="max_impulse", ok=True,
+                             ball_distance_m=omni, target_direction_deg=float(deg)))
+    text = "\n".join(ratio_table(pd.DataFrame(rows)))
+    assert "| mujoco | omni@0 | 5.00 | 4.00 | 1.25 |" in text
+    assert "| mujoco | omni@90 | 1.50 | 0.50 | 3.00 |" in text
+    # one forward waveform (older files: no direction column): every case against it, as before
+    forward = pd.DataFrame([r for r in rows if r["case"] != "waveform@90"]).drop(columns="target_direction_deg")
+    assert "| mujoco | omni@90 | 1.50 | 4.00 | 0.38 |" in "\n".join(ratio_table(forward))

@@ -42,7 +42,7 @@ def run(case: str, trials: int, yaw: bool, scenario: str):
     from kickbench import kick_trial
     from kickbench.backends.mujoco_backend import MujocoBackend
     from kickbench.core.kinematics import hip_point, leg_fk, quat_to_mat, rot_x, rot_z
-    from kickbench.core.robot import ANKLE_TO_SOLE, FOOT_HEIGHT
+    from kickbench.core.robot import ANKLE_TO_SOLE, FOOT_HEIGHT, FOOT_TIP_X
     from kickbench.scenario import load
     from kickbench.seeds import trial_seed
     from kickbench.trials import scene_for
@@ -55,22 +55,23 @@ def run(case: str, trials: int, yaw: bool, scenario: str):
     out = []
     for trial in range(trials):
         rec = []
-        orig = kick_trial.measured_foot
+        observe = be.observe
 
-        def spy(obs, side, _orig=orig):
+        def spy(_observe=observe):  # every observation the trial makes (each tick, each physics step where it samples)
+            obs = _observe()
             rec.append((float(obs.t), np.array(obs.base_pos), np.array(obs.base_quat), np.array(obs.joint_q),
                         np.array(be.data.qfrc_applied[be._d]), np.array(obs.gyro)))  # the last physics step's joint torques
-            return _orig(obs, side)
-        kick_trial.measured_foot = spy
+            return obs
+        be.observe = spy
         try:
             row, tr, su = kick_trial.run_kick(be, sc, kick, 0, trial, trial_seed(sc, names.index(case), 0, trial),
                                               trace=True)
         finally:
-            kick_trial.measured_foot = orig
+            be.observe = observe
         legs = kick_trial._leg(su.side)
         hip = hip_point("left" if su.side == 0 else "right")
         strike = np.array([su.strike[0], su.strike[1], -ANKLE_TO_SOLE + FOOT_HEIGHT / 2]) if su.strike is not None \
-            else np.array([kick_trial.FOOT_TIP_X, 0.0, -ANKLE_TO_SOLE + FOOT_HEIGHT / 2])
+            else np.array([FOOT_TIP_X, 0.0, -ANKLE_TO_SOLE + FOOT_HEIGHT / 2])
 
         def point(base_pos, base_quat, jq):
             rb = quat_to_mat(np, base_quat)
