@@ -107,6 +107,11 @@ def ratio_table(df) -> list[str]:
         if by_direction:
             same &= np.isclose(directions, float(g.target_direction_deg.astype(float).fillna(0.0).mean()))
         b = wave[same].ball_distance_m.to_numpy(float)
+        met = int(wave[same].contact.astype(bool).sum()) if "contact" in wave else len(b)
+        if len(b) and 2 * met < len(b):  # a ratio to the few centimetres of a missed kick says nothing
+            rows.append([backend, case, _f(a.mean() if len(a) else math.nan), _f(b.mean()), "–",
+                         f"the waveform met the ball in {met} of {len(b)}", f"{PAPER_RATIO:.2f}"])
+            continue
         r, lo, hi = bootstrap_ratio(a, b)
         rows.append([backend, case, _f(a.mean() if len(a) else math.nan), _f(b.mean() if len(b) else math.nan), _f(r),
                      f"{_f(lo)}–{_f(hi)}", f"{PAPER_RATIO:.2f}"])

@@ -139,6 +139,9 @@ def test_directional_kicks_are_compared_with_the_waveform_of_their_own_direction
             rows.append(dict(backend="mujoco", case=f"omni@{deg}", approach="max_impulse", ok=True,
                              ball_distance_m=omni, target_direction_deg=float(deg)))
     text = "\n".join(ratio_table(pd.DataFrame(rows)))
+    missed = pd.DataFrame(rows).assign(contact=True)
+    missed.loc[missed.case == "waveform@90", "contact"] = [True, False, False, False]
+    assert "| mujoco | omni@90 | 1.50 | 0.50 | – | the waveform met the ball in 1 of 4 |" in "\n".join(ratio_table(missed))
     assert "| mujoco | omni@0 | 5.00 | 4.00 | 1.25 |" in text
     assert "| mujoco | omni@90 | 1.50 | 0.50 | 3.00 |" in text
     # one forward waveform (older files: no direction column): every case against it, as before
