@@ -52,6 +52,9 @@ from ..core.servo import ServoParams, servo_params
 from .base import Backend, Observation, ResetState
 from .mjx_loop import (AXIS, Placement, body_velocities, initial_qpos_qvel, make_batch_fn, physics_step_fn,
                        placement_spec, plan_spec, plan_to_device_dtype)
+from .mjx_export import FOLDER as EXPORT_FOLDER
+from .mjx_export import ProgramStore, program_digest
+from .mjx_export import available as export_available
 from .mjx_model import MjxModel, MjxOptions, build_model
 
 FIDELITY: dict[str, str] = {
@@ -246,6 +249,20 @@ def enable_compile_cache() -> str | None:
     return path
 
 
+def program_store(cache: str | None) -> ProgramStore | None:
+    """Exported batch programs in the persistent cache's folder (backends/mjx_export.py):
+    none without a cache, with KICKBENCH_MJX_EXPORT=0, or without flatbuffers (jax's
+    serialization needs it; one warning)."""
+    if cache is None or os.environ.get("KICKBENCH_MJX_EXPORT", "1").strip().lower() in ("0", "off", "false"):
+        return None
+    if not export_available():
+        import warnings
+        warnings.warn("kickbench: flatbuffers is not installed, so MJX programs are traced on every run "
+                      "(pip install flatbuffers keeps them on disk: docs/mjx.md)", stacklevel=2)
+        return None
+    return ProgramStore(os.path.join(cache, EXPORT_FOLDER))
+
+
 DEFAULT_JAX_CACHE = "~/.cache/kickbench/jax"
 JAX_CACHE_MIN_COMPILE_S = 0.5
 
@@ -308,6 +325,7 @@ class MjxBackend(Backend):
         self._compiled: dict[CompileKey, Any] = {}
         self.compile_times: dict[CompileKey, float] = {}
         self.compile_cache: str | None = None  # the persistent cache's folder (enable_compile_cache)
+        self.program_store: ProgramStore | None = None  # exported programs beside it (backends/mjx_export.py)
         self._d = None  # single-trial data (reset / step / observe)
         self._single: dict[tuple, Any] = {}
         self._servo_by_key: dict[bytes, ServoParams] = {}
@@ -330,6 +348,7 @@ class MjxBackend(Backend):
         if options is not None:
             self.options = options
         self.compile_cache = enable_compile_cache()
+        self.program_store = program_store(self.compile_cache)
         self.scene = scene
         if not self.devices:  # resolved once (a rebuild keeps them)
             self.devices = resolve_devices(self.device, self._devices_arg)
@@ -413,10 +432,14 @@ class MjxBackend(Backend):
                            key.stop_on_fall)
         bs, rs = self._shardings()
         S = jax.ShapeDtypeStruct
+        args = (mm.mx, mm.batch_data(batch // len(self.devices)), plan_spec(batch, plan_size, fd, bs),
+                S((batch, self.model.nq), fd, sharding=bs), S((batch, self.model.nv), fd, sharding=bs),
+                placement_spec(batch, fd, bs), S((), np.bool_, sharding=rs))
         t = time.perf_counter()
-        exe = fn.lower(mm.mx, mm.batch_data(batch // len(self.devices)), plan_spec(batch, plan_size, fd, bs), S((batch, self.model.nq), fd, sharding=bs),
-                       S((batch, self.model.nv), fd, sharding=bs), placement_spec(batch, fd, bs),
-                       S((), np.bool_, sharding=rs)).compile()
+        if self.program_store is not None:  # the exported program: no tracing when it is on disk
+            exe, _ = self.program_store.compile(fn, args, program_digest(key, self.scene, self.devices))
+        else:
+            exe = fn.lower(*args).compile()
         dt = time.perf_counter() - t
         self._compiled[key] = exe
         self.compile_times[key] = dt

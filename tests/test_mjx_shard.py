@@ -58,6 +58,7 @@ for n in map(int, sys.argv[2].split(",")):
     ev = events[e0:]
     out[n] = dict(rows=[asdict(r) for r in rows], wall=time.perf_counter() - t, compile=sum(be.compile_times.values()),
                   devices=[str(d) for d in be.devices], chunk=be.chunk_size, cache=be.compile_cache,
+                  loads=be.program_store.loads, stores=be.program_store.stores,
                   requests=ev.count("/jax/compilation_cache/compile_requests_use_cache"),
                   hits=ev.count("/jax/compilation_cache/cache_hits"))
 print("RESULT " + json.dumps(out))
@@ -136,9 +137,11 @@ def test_sharded_rows_equal_one_device(sharded):
 
 
 def test_second_process_reads_the_compilation_cache(sharded):
-    """The same shapes in a new process: the program comes from the cache, rows unchanged."""
+    """The same shapes in a new process: the program is read back exported (no tracing,
+    backends/mjx_export.py) and its compile comes from the cache, rows unchanged."""
     out, cache = sharded
     again = _finish(_start("1", cache))["1"]
     assert again["cache"] == out["1"]["cache"]
     assert again["requests"] >= 1 and again["hits"] == again["requests"]
+    assert again["loads"] >= 1 and again["stores"] == 0
     assert _strip(again["rows"]) == _strip(out["1"]["rows"])
