@@ -44,6 +44,17 @@ FIDELITY: dict[str, str] = dict(MJX_FIDELITY, **{
 
 INSTALL_HINT = "pip install 'kickbench[warp]' (MuJoCo Warp comes with mujoco-mjx >= 3.17, warp-lang with its [warp] extra)"
 
+def mjx_warp_pin() -> str | None:
+    """The warp-lang version mujoco-mjx's [warp] extra pins (None: it pins none)."""
+    import re
+    from importlib.metadata import requires
+    for req in requires("mujoco-mjx") or ():
+        m = re.match(r"warp-lang\s*==\s*([^\s;]+)\s*;.*extra\s*==\s*['\"]warp['\"]", req)
+        if m:
+            return m.group(1)
+    return None
+
+
 # MuJoCo Warp prints a line from the device for every world and step that reaches its solver's
 # iteration cap. With the fixed small budget (MjxOptions.iterations, float32) that is nearly every
 # step by design, as on MJX, so those two warnings are off; the overflows (contacts, constraint
@@ -103,6 +114,12 @@ class WarpBackend(MjxBackend):
         import mujoco.mjx.warp as mjxw
         if not mjxw.WARP_INSTALLED or getattr(mjxw, "mujoco_warp", None) is None:
             raise ImportError(f"mujoco.mjx cannot load MuJoCo Warp ({INSTALL_HINT})")
+        pinned = mjx_warp_pin()
+        if pinned is not None and warp.__version__ != pinned:
+            # measured: warp-lang 1.20.1 under mujoco-mjx 3.17 (built against 1.18.0) hands the
+            # float32 loop float64 arrays, and the first kick metric fails to trace
+            raise ImportError(f"warp-lang {warp.__version__} is installed, but mujoco-mjx {version('mujoco-mjx')} "
+                              f"was built against warp-lang {pinned} (pip install warp-lang=={pinned}; {INSTALL_HINT})")
         return (f"MuJoCo Warp (mujoco-mjx {version('mujoco-mjx')} impl=warp), warp-lang {warp.__version__}, "
                 f"jax {jax.__version__}")
 

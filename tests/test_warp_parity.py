@@ -135,6 +135,19 @@ def test_registered_with_its_extra():
         assert "kickbench[warp]" in info.version, info.version
 
 
+def test_a_warp_lang_other_than_the_one_mjx_pins_is_refused(monkeypatch):
+    """mujoco-mjx's MuJoCo Warp is built against one warp-lang (its [warp] extra's pin); another
+    fails inside the loop (1.20.1 under mujoco-mjx 3.17), so the backend names both instead."""
+    warp = pytest.importorskip("warp")
+    pytest.importorskip("mujoco.mjx")
+    from kickbench.backends.warp_backend import WarpBackend, mjx_warp_pin
+    pin = mjx_warp_pin()
+    assert pin is not None and warp.__version__ == pin  # what the test extra installs
+    monkeypatch.setattr(warp, "__version__", "0.0.1")
+    with pytest.raises(ImportError, match=rf"warp-lang 0\.0\.1 is installed.*warp-lang {pin}"):
+        WarpBackend.engine_version()
+
+
 @pytest.fixture(scope="module")
 def runs():
     why = warp_missing()
