@@ -436,7 +436,10 @@ class MjxBackend(Backend):
                 S((batch, self.model.nq), fd, sharding=bs), S((batch, self.model.nv), fd, sharding=bs),
                 placement_spec(batch, fd, bs), S((), np.bool_, sharding=rs))
         t = time.perf_counter()
-        if self.program_store is not None:  # the exported program: no tracing when it is on disk
+        # the exported program (no tracing when it is on disk) for float32 programs, what every
+        # run uses; a float64 one (jax's x64 mode, tests) is traced: under x64 the export met a
+        # float32 operand in kick_metrics that direct tracing does not (CI, not reproduced alone)
+        if self.program_store is not None and np.dtype(fd) == np.float32:
             exe, _ = self.program_store.compile(fn, args, program_digest(key, self.scene, self.devices))
         else:
             exe = fn.lower(*args).compile()

@@ -260,6 +260,7 @@ def _mjx_replay(sc, sequence, monkeypatch):
         return step
 
     monkeypatch.setattr(mjx_loop, "physics_step_fn", replay_step_fn)
+    monkeypatch.setenv("KICKBENCH_MJX_EXPORT", "0")  # a patched loop: no stored program in or out (docs/mjx.md)
     with jax.enable_x64(True):
         be = MjxBackend(device=jax.devices("cpu")[0])
         be.build(scene_for(sc))
