@@ -223,7 +223,44 @@ def test_cpu_loop_goes_on_after_a_fall(recorded):
     assert fell.ball_distance_m == row.ball_distance_m
 
 
-def _mjx_replay(sc, sequence, monkeypatch):
+_REPLAY_CHILD = r"""
+import pickle, sys
+import importlib.util
+import pytest
+spec = importlib.util.spec_from_file_location("trial_definition", sys.argv[1])
+mod = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(mod)
+with open(sys.argv[2], "rb") as f:
+    sc, sequence = pickle.load(f)
+with pytest.MonkeyPatch.context() as mp:
+    row = mod._mjx_replay_here(sc, sequence, mp)
+with open(sys.argv[3], "wb") as f:
+    pickle.dump(row, f)
+"""
+
+
+def _mjx_replay(sc, sequence, tmp_path):
+    """_mjx_replay_here in a fresh process. In the full suite, this float64 program once
+    failed to trace in-process, after float32 MJX programs of earlier tests (a float32
+    operand in core.kick_metrics.foot_ball_gap); alone, and in either half of the suite,
+    it traces. jax's x64 mode is a thread-local switch over process-wide state, so the
+    replay runs where no float32 program ran before it."""
+    import pickle
+    import subprocess
+    import sys
+    pytest.importorskip("jax")
+    pytest.importorskip("mujoco.mjx")
+    src, out = tmp_path / "replay_in.pkl", tmp_path / "replay_out.pkl"
+    with open(src, "wb") as f:
+        pickle.dump((sc, sequence), f)
+    p = subprocess.run([sys.executable, "-c", _REPLAY_CHILD, __file__, str(src), str(out)], capture_output=True,
+                       text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-3000:]
+    with open(out, "rb") as f:
+        return pickle.load(f)
+
+
+def _mjx_replay_here(sc, sequence, monkeypatch):
     """The MJX scan over `sequence` (float64, jax's CPU device): run_kick_cells on an
     MjxBackend whose physics step shows the recorded state instead of stepping."""
     jax = pytest.importorskip("jax")
@@ -283,12 +320,12 @@ def _assert_same_trial(cpu: TrialRow, mjx: TrialRow):
 
 
 @pytest.mark.slow
-def test_one_recorded_sequence_gives_the_same_row_on_both_loops(recorded, monkeypatch):
+def test_one_recorded_sequence_gives_the_same_row_on_both_loops(recorded, tmp_path):
     """The forged fall after a real kick, through the CPU loop and the MJX scan: the same
     row, the fall at the same tick, and both trials go on to the ball's rest."""
     sc, kick, seed, _, _, _, forged, t_fall = recorded
     cpu, _ = _cpu_replay(sc, kick, seed, forged)
-    mjx = _mjx_replay(sc, forged, monkeypatch)
+    mjx = _mjx_replay(sc, forged, tmp_path)
     assert cpu.fell and cpu.contact and cpu.ball_at_rest and cpu.ball_contacts >= 1
     assert cpu.sim_time_s > cpu.fall_time_s + 1.0  # it went on well past the fall
     _assert_same_trial(cpu, mjx)
