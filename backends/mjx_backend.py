@@ -437,8 +437,7 @@ class MjxBackend(Backend):
                 placement_spec(batch, fd, bs), S((), np.bool_, sharding=rs))
         t = time.perf_counter()
         # the exported program (no tracing when it is on disk) for float32 programs, what every
-        # run uses; a float64 one (jax's x64 mode, tests) is traced: under x64 the export met a
-        # float32 operand in kick_metrics that direct tracing does not (CI, not reproduced alone)
+        # run uses; a float64 one (jax's x64 mode: tests only) is traced, as before (docs/mjx.md)
         if self.program_store is not None and np.dtype(fd) == np.float32:
             exe, _ = self.program_store.compile(fn, args, program_digest(key, self.scene, self.devices))
         else:
