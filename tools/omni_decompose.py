@@ -5,8 +5,10 @@ kickbench.kick_trial.FOOT_YAW). Columns, means over the trials unless said:
 
   falls; dist (m); err: mean |direction error| of the trials that moved the ball (deg);
   gap: the feet's smallest separation over all trials (m); planned: omega_k (z_h - r_b) (m/s);
-  joints / trunk / total: the strike point's velocity along the target on the tick before the
-  first contact, from the leg's joint rates (the base held) / the base's motion / both (m/s);
+  joints / trunk / total: the strike point's velocity along the target between the last two
+  observations before the first contact (every physics step where the trial samples the kick
+  finely, as near contact; ticks elsewhere: the docs' tables before 22c95da used ticks), from
+  the leg's joint rates (the base held) / the base's motion / both (m/s);
   foot_contact, ball, rolling: TrialRow's foot speed at contact, ball speed after contact and
   rolling speed (m/s); ttc: the command to the first contact (s); hip_yaw: the measured hip
   yaw then (rad); heading: TrialRow's heading_error_deg; d_roll, d_yaw: the trunk's roll and
@@ -79,7 +81,7 @@ def run(case: str, trials: int, yaw: bool, scenario: str):
             return base_pos + rb @ (hip + ankle + rf @ strike)
         ts = np.array([r[0] for r in rec])
         tc = row.first_contact_time_s
-        i = int(np.searchsorted(ts, tc)) - 1  # the last tick before contact
+        i = int(np.searchsorted(ts, tc)) - 1  # the last observation before contact
         i = max(min(i, len(rec) - 1), 1)
         a, b = rec[i - 1], rec[i]
         dt = b[0] - a[0]
