@@ -301,6 +301,7 @@ class MjxBackend(Backend):
     cases = frozenset({"kick"})  # walks: the batch loop has no walk outcome (distance, drift); CPU backends
     extra = "mjx"
     impl = "jax"  # mjx.put_model's implementation (backends/warp_backend.py: "warp")
+    exports_programs = True  # batch programs kept on disk by jax.export (backends/mjx_export.py)
 
     def __init__(self, options: MjxOptions | None = None, device=None, devices=None,
                  stop_check_ticks: int | None = None, early_stop: bool | None = None) -> None:
@@ -348,7 +349,7 @@ class MjxBackend(Backend):
         if options is not None:
             self.options = options
         self.compile_cache = enable_compile_cache()
-        self.program_store = program_store(self.compile_cache)
+        self.program_store = program_store(self.compile_cache) if self.exports_programs else None
         self.scene = scene
         if not self.devices:  # resolved once (a rebuild keeps them)
             self.devices = resolve_devices(self.device, self._devices_arg)

@@ -101,7 +101,7 @@ class ProgramStore:
         exported, stored and compiled."""
         import jax
         from jax import export
-        leaves = jax.tree_util.tree_leaves(args)
+        leaves, in_tree = jax.tree_util.tree_flatten(args)
         path = self.path(digest)
         if path.exists():
             try:
@@ -114,7 +114,6 @@ class ProgramStore:
             except Exception as e:  # a truncated or foreign file: export it again
                 warnings.warn(f"kickbench: stored MJX program {path} not used ({type(e).__name__}: {e}); "
                               "exporting it again", stacklevel=3)
-        _, in_tree = jax.tree_util.tree_flatten(args)
         box = {}
 
         def flat(*xs):

@@ -87,6 +87,9 @@ class WarpBackend(MjxBackend):
     name = "warp"
     extra = "warp"
     impl = "warp"
+    # MuJoCo Warp's kernels are foreign-function calls registered by the process, which an
+    # exported program cannot carry: the warp loop is traced each run (backends/mjx_export.py)
+    exports_programs = False
     GRAPH_MODES = ("auto", "warp", "warp_staged", "warp_staged_ex", "jax", "none")
 
     def __init__(self, options=None, device=None, devices=None, stop_check_ticks: int | None = None,
@@ -133,9 +136,6 @@ class WarpBackend(MjxBackend):
     def build(self, scene, options=None) -> None:
         type(self).engine_version()  # a clear error when warp is missing (and the banner off)
         super().build(scene, options)
-        # MuJoCo Warp's kernels are foreign-function calls registered by the process, which an
-        # exported program cannot carry: the warp loop is traced each run (backends/mjx_export.py)
-        self.program_store = None
         mm = self.mjx_model
         o = mm.mx.opt
         from mujoco.mjx.warp import mjwp_types

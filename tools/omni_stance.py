@@ -18,7 +18,6 @@ import argparse
 import dataclasses
 import json
 import math
-import subprocess
 import sys
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -47,19 +46,30 @@ def plan_at(foot_y: float, direction: int, scenario: Path = SCENARIO) -> dict:
                 planned_foot=mi.omega_k * mi.radius)
 
 
+_BUILT: dict = {}  # in a worker: (scenario, built backend) per stance, built once (the scene is the stance's)
+
+
+def _built(foot_y: float, scenario: Path):
+    key = (foot_y, str(scenario))
+    if key not in _BUILT:
+        from kickbench.backends.mujoco_backend import MujocoBackend
+        from kickbench.trials import scene_for
+        sc = scenario_at(foot_y, scenario)
+        be = MujocoBackend()
+        be.build(scene_for(sc))
+        _BUILT[key] = (sc, be)
+    return _BUILT[key]
+
+
 def trial(args) -> dict:
     """One MuJoCo trial of omni@direction at this stance: its row's fields this study reports."""
     foot_y, direction, index, scenario = args
-    from kickbench.backends.mujoco_backend import MujocoBackend
     from kickbench.kick_trial import run_kick
     from kickbench.seeds import trial_seed
-    from kickbench.trials import scene_for
-    sc = scenario_at(foot_y, scenario)
+    sc, be = _built(foot_y, scenario)
     case = f"omni@{direction}"
     names = [w.name for w in sc.walks] + [k.name for k in sc.kicks]
     kick = next(k for k in sc.kicks if k.name == case)
-    be = MujocoBackend()
-    be.build(scene_for(sc))
     row = run_kick(be, sc, kick, 0, index, trial_seed(sc, names.index(case), 0, index))
     return dict(foot_y=foot_y, direction=direction, trial=index, ok=row.ok, error=row.error, fell=row.fell,
                 dist=row.ball_distance_m, err=row.direction_error_deg, gap=row.min_feet_gap_m,
@@ -124,8 +134,9 @@ def main(argv=None) -> int:
     summary = summarise(rows, plans, base)
     a.out.mkdir(parents=True, exist_ok=True)
     import mujoco
-    commit = subprocess.run(["git", "-C", str(ROOT), "describe", "--always", "--dirty", "--abbrev=40"],
-                            capture_output=True, text=True).stdout.strip()
+
+    from kickbench.results import git_commit
+    commit = git_commit(ROOT)
     meta = dict(commit=commit, mujoco=mujoco.__version__, scenario=str(a.scenario.relative_to(ROOT)) if
                 a.scenario.is_relative_to(ROOT) else str(a.scenario), trials=a.trials, stances=stances,
                 directions=directions, command="python tools/omni_stance.py " + " ".join(argv or sys.argv[1:]))
