@@ -14,6 +14,7 @@ from typing import NamedTuple
 import numpy as np
 
 from . import kicks
+from .xputil import clip, fclip
 from .gait import (GaitConfig, Plan, _foot_rows_np, foot_poses, preview_gains, preview_update, swing_phase,
                    zmp_reference)
 from .kinematics import _leg_ik_np, _rot_z_cs, center_of_mass, hip_point, leg_ik, rot_y, rot_z, standing_ankle
@@ -24,6 +25,9 @@ _LEG = {side: leg_joint_indices(side) for side in ("left", "right")}
 _HIP = {side: hip_point(side) for side in ("left", "right")}
 _LEG_LIST = {side: idx.tolist() for side, idx in _LEG.items()}
 _ARMS = {n: JOINT_NAMES.index(n) for n in JOINT_NAMES if not any(k in n for k in ("hip", "knee", "ankle"))}
+# the joints of the arms' counter-swing (core.kicks.arm_swing), and how far inside its range each stays
+_ARM_ROLL = np.array([JOINT_NAMES.index("l_shoulder_roll"), JOINT_NAMES.index("r_shoulder_roll")])
+ARM_RANGE_MARGIN = 0.05  # rad
 
 
 class Obs(NamedTuple):
@@ -98,6 +102,7 @@ class Controller:
     arm_q: np.ndarray = field(init=False, repr=False)
     _grid: np.ndarray = field(init=False, repr=False, compare=False)  # dt * arange(horizon + 1), the preview times
     _fast_scatter: bool = field(init=False, repr=False, compare=False)
+    _arm_roll: tuple = field(init=False, repr=False, compare=False)  # (pose, lowest, highest) of each shoulder roll
 
     def __post_init__(self):
         cfg = self.config
@@ -115,6 +120,11 @@ class Controller:
         # step()'s numpy path adds the leg angles into arm_q by index instead of the 0/1 matrix
         # product of _scatter: the same bits for finite angles unless arm_q holds a -0.0.
         object.__setattr__(self, "_fast_scatter", not bool(np.any((arm == 0.0) & np.signbit(arm))))
+        roll = []
+        for i in _ARM_ROLL.tolist():
+            j = self.robot.joint(JOINT_NAMES[i])
+            roll.append((float(arm[i]), j.lower + ARM_RANGE_MARGIN, j.upper - ARM_RANGE_MARGIN))
+        object.__setattr__(self, "_arm_roll", tuple(roll))
 
     # -- constants ---------------------------------------------------------
     def standing_pose(self) -> np.ndarray:
@@ -212,6 +222,9 @@ class Controller:
                                 xp.where(is_swing, dknee, 0.0),
                                 ankle_pitch_fb, ankle_roll_fb])
             q = q + _scatter(xp, _LEG[side], ql)
+        # the arms turned against a sideways kick's roll reaction (zero unless the kick asks for it)
+        a = kicks.arm_swing(xp, plan.kick_param[k], tau)
+        q = q + _scatter(xp, _ARM_ROLL, xp.stack([clip(xp, pose + a, lo, hi) - pose for pose, lo, hi in self._arm_roll]))
         state = CtrlState(t=t_next, com=xp.stack([cx, cy]), esum=xp.stack([ex, ey]), q_ref=q)
         info = dict(zmp_ref=z_now, zmp_model=xp.stack([px, py]), trunk_ref=trunk, feet=feet, kick_offset=(dx, dz),
                     unreachable=unreachable, step=k)
@@ -313,6 +326,10 @@ class Controller:
                 q = q + _scatter(np, _LEG[side], np.array(ql))
         if q_list is not None:
             q = np.array(q_list)
+        if float(plan.kick_param[k][kicks.ARM_SWING]) != 0.0:  # the arms' counter-swing (the generic code adds zeros)
+            a = kicks.arm_swing(np, plan.kick_param[k], float(tau))
+            off = [fclip(pose + a, lo, hi) - pose for pose, lo, hi in self._arm_roll]
+            q = q + _scatter(np, _ARM_ROLL, np.array(off))
         state = CtrlState(t=t_next, com=np.array((cx, cy)), esum=np.array((ex, ey)), q_ref=q)
         info = dict(zmp_ref=z_now, zmp_model=np.array((px, py)), trunk_ref=trunk, feet=feet, kick_offset=(dx, dz),
                     unreachable=unreachable, step=k)

@@ -19,11 +19,12 @@ from typing import NamedTuple, Sequence
 import numpy as np
 
 from .xputil import clip, fclip, fmax
+from .kicks import N_PARAM
 
 GRAVITY = 9.81
 NO_SWING = -1
 LEFT, RIGHT = 0, 1
-KICK_PARAMS = 16  # length of the per-step kick parameter vector (core/kicks.py)
+KICK_PARAMS = N_PARAM  # length of the per-step kick parameter vector (core/kicks.py)
 
 
 class Plan(NamedTuple):

@@ -77,10 +77,11 @@ import numpy as np
 from .xputil import clip, fclip, fmax, fmin
 
 NONE, MAX_IMPULSE, WAVEFORM = 0, 1, 2
-N_PARAM = 16
+N_PARAM = 17
 DIRECTION = 15  # param slot of the kick direction beta in the foot frame (rad, + = left)
 FOOT_YAW = 13  # param slot of the kicking foot's yaw phi about its ankle during the kick (rad, + = left; 0: none)
 FOOT_YAW_TIME = 14  # param slot of the time the foot takes to turn by phi (before the Prepare) and back (after the Return)
+ARM_SWING = 16  # param slot of the arms' counter-swing about the trunk's roll axis (rad, signed; 0: none; arm_swing below)
 
 
 @dataclass(frozen=True)
@@ -340,6 +341,33 @@ def kick_yaw(xp, param, tau):
     up = ramp((tau - (start - turn)) / t_turn)
     down = ramp((tau - (start + t_k)) / t_turn)
     return phi * (up - down)
+
+
+def arm_swing(xp, param, tau):
+    """The arms' counter-swing (rad about the trunk's forward axis, + = towards the left) at
+    time tau since the kick step started: a maximum-impulse kick swung sideways rolls the
+    kicking leg about the hip, and the hip's reaction rolls the trunk the other way, which
+    the stance foot's ankle can hold only up to its tipping moment (docs/kicks.md, "The arms
+    against the roll reaction"). The arms turned against the leg take part of that reaction
+    in the trunk: 0 -> param[ARM_SWING] over the Prepare (from the kick's start, so the arms
+    are moving when the leg's swing accelerates: the servos lag their target), held through
+    the Swing and the Continue, back to 0 over the Return, each a raised cosine. The servos
+    cannot follow the rise (they saturate at once), which is the point: their largest
+    reaction comes while the leg accelerates. Zero when the slot is 0."""
+    amp = param[ARM_SWING]
+    start = param[0]
+    rise = param[1] + param[2]
+    hold_end = start + rise + param[3] + param[4] + param[5]
+    fall = param[6] + param[7] + param[8] + param[9]
+    if xp is np:
+        amp, start, rise, hold_end, fall = (float(v) for v in (amp, start, rise, hold_end, fall))
+        rise, fall = max(rise, 1e-6), max(fall, 1e-6)
+        up = fclip((tau - start) / rise, 0.0, 1.0)
+        down = fclip((tau - hold_end) / fall, 0.0, 1.0)
+        return amp * 0.5 * (float(np.cos(np.pi * down)) - float(np.cos(np.pi * up)))
+    up = clip(xp, (tau - start) / xp.maximum(rise, 1e-6), 0.0, 1.0)
+    down = clip(xp, (tau - hold_end) / xp.maximum(fall, 1e-6), 0.0, 1.0)
+    return amp * 0.5 * (xp.cos(np.pi * down) - xp.cos(np.pi * up))
 
 
 def yaw_widening(xp, phi):

@@ -44,6 +44,11 @@ class KickApproach:
     direction_deg: float = 0.0
     aim: str = "swing"
     turn_rate: float = 0.5
+    # a swung kick's balance (docs/kicks.md, "The arms against the roll reaction"): arm_swing turns
+    # the arms against the leg's roll (core.kicks.arm_swing); wait_s replaces the impact-centring
+    # wait before the Prepare (kickbench.kick_trial.impact_centring_wait) with a fixed one
+    arm_swing: bool = False
+    wait_s: float | None = None
 
     @property
     def omni(self) -> bool:
@@ -152,6 +157,17 @@ def parse_kicks(root, data, path, robot: str = "adult135", ball_radius: float = 
                    "direction 0 for plan = 'explicit' (its tau_h and I_l are the sagittal swing's); plan = 'robot' "
                    "derives the kick for any direction from the robot model (core.kick_plan.derive_directional), "
                    "or aim = 'turn' turns to face the target and kicks forward")
+        swung = approach == "max_impulse" and kw.get("plan") == "robot" and kw["aim"] == "swing"
+        # arm_swing is zero at 0 deg (its amplitude goes with |sin direction|); wait_s acts on a swung kick's setup
+        for key, sideways in (("arm_swing", max(directions) > 0.0), ("wait_s", min(directions) > 0.0)):
+            if key in k and not (swung and sideways):
+                t.fail(t._key(key), k[key], f"no {key} unless approach = 'max_impulse', plan = 'robot', aim = 'swing' "
+                                            f"and {'a' if key == 'arm_swing' else 'every'} direction_deg > 0 (it acts "
+                                            "on a kick swung sideways)")
+        kw["arm_swing"] = t.get("arm_swing", bool, False, allowed="true or false")
+        if "wait_s" in k:
+            kw["wait_s"] = t.get("wait_s", float, check=in_range(0.0, 1.0),
+                                 allowed="a wait from 0 to 1 s before the Prepare (absent: the impact-centring wait)")
         t.done()
         if isinstance(k.get("direction_deg"), list):  # one case per direction
             kicks += [KickApproach(**dict(kw, name=f"{name}@{d:g}", direction_deg=d)) for d in directions]

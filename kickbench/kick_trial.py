@@ -180,11 +180,15 @@ def _setup_omni(sc: Scenario, kick: KickApproach, controller: Controller, gait, 
         else:
             mi = plan_kick(sc, kick, controller, x_b)
         wait = impact_centring_wait(mi, kick.kick_step_hz) if kick.plan == "robot" else 0.0
+        if kick.wait_s is not None:
+            wait = kick.wait_s
         # the foot turns in the `turn` before the kick and back in the `turn` after it (none without a yaw)
         dur = ds + wait + turn + mi.t_k + turn
         kind, param = kicks.MAX_IMPULSE, mi.param(ds + wait + turn)
         if phi != 0.0:
             param[kicks.FOOT_YAW], param[kicks.FOOT_YAW_TIME] = phi, turn
+        if kick.arm_swing:
+            param[kicks.ARM_SWING] = arm_swing_amplitude(kick.leg, kick_dir)
         t_k = mi.t_k
     else:
         dur = gait.step_time
@@ -222,6 +226,15 @@ def _setup_omni(sc: Scenario, kick: KickApproach, controller: Controller, gait, 
                    t_place=float(plan.t0[kk] + ds + wait + turn) if phi != 0.0 else NAN)
     su.ball_pos = ball_towards_target(strike_w, su, sc.ball.radius)
     return su
+
+
+def arm_swing_amplitude(leg: str, direction: float) -> float:
+    """The arms' counter-swing for a kick swung towards `direction` (rad from forward): a
+    quarter turn about the trunk's forward axis, against the kicking leg's outward roll,
+    scaled by the swing's sideways share |sin direction| (core.kicks.arm_swing; each arm
+    stops 0.05 rad inside its range, core.controller.ARM_RANGE_MARGIN: at 90 deg the arm on
+    the stance side rises 1.4 rad and the kicking side's turns in 0.4)."""
+    return -outward(leg) * 0.5 * math.pi * abs(math.sin(direction))
 
 
 def impact_centring_wait(mi: kicks.MaxImpulseKick, kick_step_hz: float) -> float:

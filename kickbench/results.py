@@ -366,12 +366,18 @@ RESUME_EXCLUDED = ("path", "description", "trials", "backends")
 # Content that changes rows but is left out while empty, so scenarios without it keep the
 # hash they had before the field existed ([backend.<name>] options).
 OMITTED_WHEN_EMPTY = ("backend_options",)
+# Kick fields left out at these defaults, for the same reason (added after scenarios had hashes).
+KICK_OMITTED_AT_DEFAULT = {"arm_swing": False, "wait_s": None}
 
 
 def scenario_content(scenario: dict) -> dict:
     """The parsed scenario (dataclasses.asdict, every default filled in) as canonical JSON
     values, less RESUME_EXCLUDED: what a row's numbers depend on."""
     plain = json.loads(json.dumps(scenario, default=_json_default))
+    if isinstance(plain.get("kicks"), list):
+        plain["kicks"] = [{k: v for k, v in kick.items() if not (k in KICK_OMITTED_AT_DEFAULT and
+                                                                  v == KICK_OMITTED_AT_DEFAULT[k])}
+                          if isinstance(kick, dict) else kick for kick in plain["kicks"]]
     return {k: v for k, v in plain.items() if k not in RESUME_EXCLUDED and not (k in OMITTED_WHEN_EMPTY and not v)}
 
 
