@@ -232,6 +232,7 @@ class Replay:
     heading: float  # rad, the kick's planned heading
     t_kick: float  # s, start of the kick step
     notes: list[str]
+    target_yaw: float | None = None  # rad, where the kick sends the ball (a lateral kick's target; None: heading)
 
     @property
     def duration(self) -> float:
@@ -276,7 +277,8 @@ def resimulate(trial: RecordedTrial) -> Replay:
                      f"{row.ball_distance_m:.9g} m (commit {row.commit[:10] or '?'} recorded it)")
     if new.error:
         notes.append(f"the re-simulation failed: {new.error}")
-    return Replay(trial, new, rec.states, float(su.heading), float(su.t_kick_start), notes)
+    return Replay(trial, new, rec.states, float(su.heading), float(su.t_kick_start), notes,
+                  float(su.target_yaw) if su.omni else None)
 
 
 # --- drawing ------------------------------------------------------------------------------
@@ -368,7 +370,10 @@ def render_frames(replay: Replay, fps: float, size: tuple[int, int], start: floa
     scene = _Scene(replay.trial.sc, width, height)
     try:
         picked, look, dist = camera_path(replay.states, times, fps)
-        azimuth = math.degrees(replay.heading) + 90.0  # from the kicking leg's side: the ball rolls to the right
+        # square to the ball's path, so the ball rolls to the right: from the kicking leg's side for a
+        # forward kick, from behind the robot for one sent sideways
+        aim = replay.heading if replay.target_yaw is None else replay.target_yaw
+        azimuth = math.degrees(aim) + 90.0
         label = _label(replay)
         for t, st, la, d in zip(times, picked, look, dist):
             img = scene.draw(st, la, float(d), azimuth)
