@@ -46,6 +46,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -316,7 +317,10 @@ def _bench(a) -> int:
     ben = _backend(a, n_shard) if n_shard > 1 else None
     w0 = Work(a, 1)
     dev = be1.device
-    print(f"kickbench MJX benchmark: {MjxBackend.engine_version()}, mujoco {mujoco.__version__}", flush=True)
+    from kickbench.results import git_commit
+    commit = git_commit(Path(__file__).resolve().parents[1])  # the GPU machine's copy: KICKBENCH_COMMIT
+    print(f"kickbench MJX benchmark: {MjxBackend.engine_version()}, mujoco {mujoco.__version__}, "
+          f"kickbench commit {commit}", flush=True)
     print(f"device: {dev} ({getattr(dev, 'device_kind', dev.platform)}), jax devices: {jax.devices()}")
     if ben is not None:
         print(f"sharded runs: {len(ben.devices)} devices {list(ben.devices)}")
@@ -325,7 +329,7 @@ def _bench(a) -> int:
           f"{w0.n_ticks()} control ticks x {be1._decimation(w0.ctrl)} physics steps of {be1.timestep:g} s; "
           f"early stop every {be1.stop_check_ticks} ticks; raw runs {a.raw_steps} steps; compilation cache {a.cache}",
           flush=True)
-    out = dict(settings=be1.settings(), device=str(dev), devices=[str(d) for d in jax.devices()],
+    out = dict(commit=commit, settings=be1.settings(), device=str(dev), devices=[str(d) for d in jax.devices()],
                horizon_s=w0.duration, raw_steps=a.raw_steps, cache=a.cache, mjx=[], shard=[], cpu={})
 
     def save():

@@ -34,6 +34,7 @@ import shutil
 import sys
 import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -172,8 +173,10 @@ def _bench(a) -> int:
     import jax
     import mujoco
     from scipy import stats
-    out = dict(devices=[str(d) for d in jax.devices()], batches=a.batch, engines=a.engines, settings={}, warmup={},
-               runs=[], raw_steps=a.raw_steps, cache=a.cache)
+    from kickbench.results import git_commit
+    commit = git_commit(Path(__file__).resolve().parents[1])  # the GPU machine's copy: KICKBENCH_COMMIT
+    out = dict(commit=commit, devices=[str(d) for d in jax.devices()], batches=a.batch, engines=a.engines,
+               settings={}, warmup={}, runs=[], raw_steps=a.raw_steps, cache=a.cache)
 
     def save():
         if a.json:
@@ -196,7 +199,8 @@ def _bench(a) -> int:
         out["settings"][e] = bes[e].settings()
         out["settings"][e]["build_s"] = time.perf_counter() - t
     dev = bes[a.engines[0]].device
-    print(f"kickbench MJX vs MuJoCo Warp: mujoco {mujoco.__version__}, jax {jax.__version__}", flush=True)
+    print(f"kickbench MJX vs MuJoCo Warp: mujoco {mujoco.__version__}, jax {jax.__version__}, kickbench commit "
+          f"{commit}", flush=True)
     print(f"device: {dev} ({getattr(dev, 'device_kind', dev.platform)}), jax devices: {jax.devices()}")
     for e, be in bes.items():
         print(f"{e}: {be.engine_version()}; settings {json.dumps(out['settings'][e])}", flush=True)
