@@ -159,11 +159,11 @@ def parse_kicks(root, data, path, robot: str = "adult135", ball_radius: float = 
                    "or aim = 'turn' turns to face the target and kicks forward")
         swung = approach == "max_impulse" and kw.get("plan") == "robot" and kw["aim"] == "swing"
         # arm_swing is zero at 0 deg (its amplitude goes with |sin direction|); wait_s acts on a swung kick's setup
-        for key, sideways in (("arm_swing", max(directions) > 0.0), ("wait_s", min(directions) > 0.0)):
+        for key, which, sideways in (("arm_swing", "a", max(directions) > 0.0),
+                                     ("wait_s", "every", min(directions) > 0.0)):
             if key in k and not (swung and sideways):
                 t.fail(t._key(key), k[key], f"no {key} unless approach = 'max_impulse', plan = 'robot', aim = 'swing' "
-                                            f"and {'a' if key == 'arm_swing' else 'every'} direction_deg > 0 (it acts "
-                                            "on a kick swung sideways)")
+                                            f"and {which} direction_deg > 0 (it acts on a kick swung sideways)")
         kw["arm_swing"] = t.get("arm_swing", bool, False, allowed="true or false")
         if "wait_s" in k:
             kw["wait_s"] = t.get("wait_s", float, check=in_range(0.0, 1.0),

@@ -179,9 +179,10 @@ def _setup_omni(sc: Scenario, kick: KickApproach, controller: Controller, gait, 
                                       cfg.hip_height, sc.ball.radius, cfg.gait.foot_y)
         else:
             mi = plan_kick(sc, kick, controller, x_b)
-        wait = impact_centring_wait(mi, kick.kick_step_hz) if kick.plan == "robot" else 0.0
         if kick.wait_s is not None:
             wait = kick.wait_s
+        else:
+            wait = impact_centring_wait(mi, kick.kick_step_hz) if kick.plan == "robot" else 0.0
         # the foot turns in the `turn` before the kick and back in the `turn` after it (none without a yaw)
         dur = ds + wait + turn + mi.t_k + turn
         kind, param = kicks.MAX_IMPULSE, mi.param(ds + wait + turn)

@@ -130,6 +130,9 @@ def test_the_keys_are_validated():
 def test_the_new_keys_at_their_defaults_keep_a_scenario_hash():
     sc = _sc(dict(MI, direction_deg=90))
     h = content_hash(dataclasses.asdict(sc))
+    plain = dataclasses.asdict(sc)
+    plain["kicks"] = [{f: v for f, v in kick.items() if f not in ("arm_swing", "wait_s")} for kick in plain["kicks"]]
+    assert content_hash(plain) == h  # the hash a scenario had before the two fields existed
     k = sc.kicks[0]
     assert content_hash(dataclasses.asdict(dataclasses.replace(sc, kicks=(dataclasses.replace(k, arm_swing=True),)))) != h
     assert content_hash(dataclasses.asdict(dataclasses.replace(sc, kicks=(dataclasses.replace(k, wait_s=0.0),)))) != h

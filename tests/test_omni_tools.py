@@ -39,3 +39,23 @@ def test_stance_summary_ratios(load_tool):
     s = {(x["foot_y"], x["direction"]): x for x in st.summarise(rows, plans, 0.10)}
     assert s[(0.13, 90)]["of_forward"] == pytest.approx(0.4) and s[(0.13, 90)]["of_scenario_forward"] == pytest.approx(0.5)
     assert s[(0.10, 90)]["of_forward"] == pytest.approx(0.25) and s[(0.10, 90)]["dist_sd"] == 0.0
+
+
+def test_balance_variants_keep_the_scenarios_cases_and_seeds(load_tool):
+    """tools/omni_balance.py varies the parsed scenario: the shipped variant (arms on, 0.075 s at
+    90 deg) is the shipped scenario, and every variant keeps its case order (the seeds)."""
+    import dataclasses
+
+    from kickbench.results import content_hash
+    from kickbench.scenario import load
+    bal = load_tool("omni_balance")
+    sc = load(SCENARIO)
+    assert content_hash(dataclasses.asdict(bal.variant(sc, 90, True, "0.075"))) == \
+        content_hash(dataclasses.asdict(sc))
+    v = bal.variant(sc, 90, False, "centre")
+    assert [k.name for k in v.kicks] == [k.name for k in sc.kicks]
+    by = {k.name: k for k in v.kicks}
+    assert not any(k.arm_swing for k in v.kicks) and by["omni@90"].wait_s is None
+    w = {k.name: k for k in bal.variant(sc, 90, True, "0.1").kicks}
+    assert w["omni@90"].wait_s == 0.1 and w["omni@60"].wait_s is None and w["omni@60"].arm_swing
+    assert not w["turn@90"].arm_swing and w["turn@90"] == {k.name: k for k in sc.kicks}["turn@90"]

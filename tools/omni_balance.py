@@ -11,11 +11,10 @@ ratio to the scenario's forward kick (omni@0, run alongside).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
-import re
 import sys
-import tempfile
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
@@ -26,29 +25,24 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 SCENARIO = ROOT / "scenarios" / "omnidirectional.toml"
 
 
-def variant_toml(text: str, direction: int, arms: bool, wait: str) -> str:
-    """The scenario with its `omni` [[kick]] blocks replaced by two, in the scenario's case order
-    (so every case keeps its seed, kickbench.seeds.trial_seed): the directions below `direction`
-    with the impact-centring wait, and `direction` with the wait asked ('centre': no wait_s);
-    the arms as asked on both (they do nothing at 0 deg)."""
-    blocks = re.split(r"(?m)^(?=\[\[kick\]\])", text)
-    head, rest = blocks[0], blocks[1:]
-    first = next(i for i, b in enumerate(rest) if re.search(r'(?m)^name = "omni"', b))
-    others = [b for b in rest if not re.search(r'(?m)^name = "omni"', b)]
-    dirs = [d for d in range(0, 91, 15) if d < direction]
-    common = ['[[kick]]', 'name = "omni"', 'approach = "max_impulse"', 'plan = "robot"', 'kick_step_hz = 0.7']
-    arm = [f"arm_swing = {'true' if arms else 'false'}"]
-    below = "\n".join(common + [f"direction_deg = {dirs}"] + (arm if any(d > 0 for d in dirs) else [])) + "\n\n"
-    at = "\n".join(common + [f"direction_deg = [{direction}]"] + arm +
-                   ([] if wait == "centre" else [f"wait_s = {float(wait)}"])) + "\n\n"
-    return head + "".join(others[:first]) + (below if dirs else "") + at + "".join(others[first:])
+def variant(sc, direction: int, arms: bool, wait: str):
+    """The parsed scenario with its swung kicks (`omni@DEG`) given the arms as asked and
+    omni@direction the wait asked ('centre': the impact-centring wait). The case order, and so
+    every case's seed (kickbench.seeds.trial_seed), stays the scenario's."""
+    def changed(k):
+        if k.approach != "max_impulse" or not k.name.startswith("omni@"):
+            return k
+        k = dataclasses.replace(k, arm_swing=arms)
+        if k.direction_deg == direction:
+            k = dataclasses.replace(k, wait_s=None if wait == "centre" else float(wait))
+        return k
+    return dataclasses.replace(sc, kicks=tuple(changed(k) for k in sc.kicks))
 
 
 def trial(args):
-    direction, index, scenario = args
+    sc, direction, index = args
     import omni_stance
-    from kickbench.scenario import load
-    return omni_stance.trial((load(scenario).gait.foot_y, direction, index, scenario))
+    return dict(direction=direction, **omni_stance.case_trial(sc, f"omni@{direction}", index))
 
 
 def main(argv=None) -> int:
@@ -61,15 +55,12 @@ def main(argv=None) -> int:
     ap.add_argument("--scenario", type=Path, default=SCENARIO)
     ap.add_argument("--out", type=Path, default=ROOT / "reports" / "omni_balance")
     a = ap.parse_args(argv)
-    text = a.scenario.read_text()
+    if not 0 < a.direction <= 90:
+        ap.error("--direction: a sideways direction from 1 to 90 deg (wait_s acts on a swung kick)")
+    from kickbench.scenario import load
+    base = load(a.scenario)
     variants = [(arms == "on", w) for arms in a.arms.split(",") for w in a.waits.split(",")]
-    tmp = Path(tempfile.mkdtemp(prefix="omni_balance_"))
-    files = {}
-    for arms, w in variants:
-        f = tmp / f"arms_{int(arms)}_wait_{w}.toml"
-        f.write_text(variant_toml(text, a.direction, arms, w))
-        files[arms, w] = f
-    jobs = [(d, i, files[v]) for v in variants for d in (0, a.direction) for i in range(a.trials)]
+    jobs = [(variant(base, a.direction, *v), d, i) for v in variants for d in (0, a.direction) for i in range(a.trials)]
     with ProcessPoolExecutor(a.jobs) as pool:
         rows = list(pool.map(trial, jobs))
     per = len(rows) // len(variants)

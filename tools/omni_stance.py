@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import json
 import math
 import sys
@@ -46,35 +47,37 @@ def plan_at(foot_y: float, direction: int, scenario: Path = SCENARIO) -> dict:
                 planned_foot=mi.omega_k * mi.radius)
 
 
-_BUILT: dict = {}  # in a worker: (scenario, built backend) per stance, built once (the scene is the stance's)
+_BUILT: dict = {}  # in a worker: one built MuJoCo backend per scene (a stance or a kick key changes no scene)
 
 
-def _built(foot_y: float, scenario: Path):
-    key = (foot_y, str(scenario))
-    if key not in _BUILT:
-        from kickbench.backends.mujoco_backend import MujocoBackend
-        from kickbench.trials import scene_for
-        sc = scenario_at(foot_y, scenario)
-        be = MujocoBackend()
-        be.build(scene_for(sc))
-        _BUILT[key] = (sc, be)
-    return _BUILT[key]
-
-
-def trial(args) -> dict:
-    """One MuJoCo trial of omni@direction at this stance: its row's fields this study reports."""
-    foot_y, direction, index, scenario = args
+def case_trial(sc, case: str, index: int) -> dict:
+    """One MuJoCo trial of `case` of the parsed scenario `sc`, with the scenario's seed for it:
+    the row's fields these studies report."""
+    from kickbench.backends.mujoco_backend import MujocoBackend
     from kickbench.kick_trial import run_kick
     from kickbench.seeds import trial_seed
-    sc, be = _built(foot_y, scenario)
-    case = f"omni@{direction}"
+    from kickbench.trials import scene_for
+    scene = scene_for(sc)
+    be = _BUILT.get(repr(scene))
+    if be is None:
+        be = _BUILT[repr(scene)] = MujocoBackend()
+        be.build(scene)
     names = [w.name for w in sc.walks] + [k.name for k in sc.kicks]
     kick = next(k for k in sc.kicks if k.name == case)
     row = run_kick(be, sc, kick, 0, index, trial_seed(sc, names.index(case), 0, index))
-    return dict(foot_y=foot_y, direction=direction, trial=index, ok=row.ok, error=row.error, fell=row.fell,
-                dist=row.ball_distance_m, err=row.direction_error_deg, gap=row.min_feet_gap_m,
-                foot_contact=row.foot_speed_at_contact_mps, ball=row.ball_speed_after_contact_mps,
-                contact=row.contact)
+    return dict(trial=index, ok=row.ok, error=row.error, fell=row.fell, dist=row.ball_distance_m,
+                err=row.direction_error_deg, gap=row.min_feet_gap_m, foot_contact=row.foot_speed_at_contact_mps,
+                ball=row.ball_speed_after_contact_mps, contact=row.contact)
+
+
+def trial(args) -> dict:
+    """One MuJoCo trial of omni@direction at this stance."""
+    foot_y, direction, index, scenario = args
+    return dict(foot_y=foot_y, direction=direction,
+                **case_trial(_scenario_at(foot_y, scenario), f"omni@{direction}", index))
+
+
+_scenario_at = functools.lru_cache(maxsize=None)(scenario_at)  # a worker parses each stance's scenario once
 
 
 def summarise(rows: list[dict], plans: dict, base_foot_y: float) -> list[dict]:
