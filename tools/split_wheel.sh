@@ -4,14 +4,15 @@
 #
 #   tools/split_wheel.sh [--keep] WHEEL...     # default: every .whl/*.whl over the part size
 #
-# Each WHEEL becomes .whl/parts/<wheel>.part-00, -01, ... of KB_PART_MIB MiB (default 48: with the
-# ~10 MB working tree that travels in the same call, a part stays under the 64 MiB a call carries)
+# Each WHEEL becomes .whl/parts/<wheel>.part-00, -01, ... of KB_PART_MIB MiB (default 36: with the
+# 17.5 MiB working tree and a few small wheels that travel in the same call, a part stays under the
+# 64 MiB a call carries)
 # and .whl/parts/<wheel>.sha256 (its checksum, which the join checks). The wheel itself then
 # moves to .whl/big/ (unless --keep), so that carrying .whl/*.whl never picks it up whole;
 # carry the parts one call at a time (docs/warp.md lists the calls).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-part_mib=${KB_PART_MIB:-48}
+part_mib=${KB_PART_MIB:-36}
 keep=0
 [[ ${1:-} == --keep ]] && { keep=1; shift; }
 wheels=("$@")
