@@ -3,7 +3,10 @@
 # wheels and kickbench itself into /tmp, then the MJX benchmarks and the
 # 1024-placement study. Outputs go to $OUT.
 #
-#   tools/gpu_run.sh [all|kicks|walk|study|feet|study+walk|table1|speed|shard|warp|warp_parity] ...
+#   tools/gpu_run.sh [all|kicks|walk|study|feet|study+walk|table1|speed|shard|warp|warp_parity|step_cost] ...
+#
+# step_cost: tools/mjx_step_cost.py, raw mjx.step per setting (cone, iterations, line search, floor
+# contacts, 2 ms step) against the shipped one at KB_STEP_COST_BATCH worlds (default 4096).
 #
 # warp (issue 15): MJX and MuJoCo Warp (the warp backend: MJX's impl="warp") side by side in one
 # process, tools/bench_warp.py: full kick trials at batch KB_WARP_BATCH (default 256 1024 4096),
@@ -112,6 +115,12 @@ for what in "${@:-all}"; do
   if [[ $what == warp_parity ]]; then
     stage warp_parity "${KB_T_WARP_PARITY:-420}" bash -c "set -o pipefail; XLA_PYTHON_CLIENT_PREALLOCATE=false \
       KICKBENCH_WARP_PARITY_N=${KB_WARP_PARITY_N:-64} python3 tests/test_warp_parity.py 2>&1 | tee '$OUT/warp_parity.txt'"
+  fi
+  if [[ $what == step_cost ]]; then
+    # raw mjx.step under each setting that could speed the batch up, against the shipped one (docs/mjx.md)
+    stage step_cost "${KB_T_STEP_COST:-400}" bash -c "set -o pipefail; python3 tools/mjx_step_cost.py \
+      --batch ${KB_STEP_COST_BATCH:-4096} --steps ${KB_STEP_COST_STEPS:-500} --repeats ${KB_STEP_COST_REPEATS:-1} \
+      ${KB_STEP_COST_VARIANTS:+--variants $KB_STEP_COST_VARIANTS} --json '$OUT/step_cost.json' 2>&1 | tee '$OUT/step_cost.txt'"
   fi
   if [[ $what == feet ]]; then
     stage feet "${KB_T_FEET:-300}" bash -c "set -o pipefail; python3 tools/bench_mjx.py --kicks scenarios/placement_mjx.toml \
