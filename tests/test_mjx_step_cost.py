@@ -40,10 +40,13 @@ def test_the_probes_change_only_what_they_name(sc_tool, scene):
     feet = _model(sc_tool, scene, "feet_only")
     colliding = lambda m: int(np.count_nonzero(m.geom_contype | m.geom_conaffinity))  # noqa: E731
     assert colliding(feet) < colliding(base)
-    # every probe but the step keeps the shipped 1 ms step, and only step_2ms halves the steps
+    # only the 2 ms probes leave the shipped 1 ms step, and only they halve the steps
+    two_ms = ("step_2ms", "2ms_newton_1")
     for name, _, _, _, steps_factor, _ in sc_tool.VARIANTS:
         m = _model(sc_tool, scene, name)
-        assert (m.opt.timestep == pytest.approx(0.002)) == (name == "step_2ms") == (steps_factor == 0.5)
+        assert (m.opt.timestep == pytest.approx(0.002)) == (name in two_ms) == (steps_factor == 0.5)
+    both = _model(sc_tool, scene, "2ms_newton_1")
+    assert both.opt.iterations == 1 and both.opt.cone == base.opt.cone
 
 
 def test_the_timing_counts_the_batch_and_its_sizes(sc_tool, scene):

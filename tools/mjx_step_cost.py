@@ -45,6 +45,8 @@ VARIANTS = (
      "falls: a falling trunk passes through the floor"),
     ("step_2ms", "2 ms physics step", {}, {"timestep": 0.002}, 0.5,
      "the ball contact's dependence on the impact's step phase (the contact issue's 1 ms fix)"),
+    ("2ms_newton_1", "2 ms step and Newton 1 iteration", {"iterations": 1}, {"timestep": 0.002}, 0.5,
+     "both of the above: the contact-phase error and convergence on impact steps"),
 )
 
 
