@@ -139,7 +139,7 @@ def main(argv=None) -> int:
             # the cost of a simulated second: fewer steps (2 ms) or cheaper steps
             r["sim_s_cost_vs_shipped"] = steps_factor * base["steps_per_s"] / r["steps_per_s"]
         out["variants"].append(r)
-        print(f"  {name:<10} ncon {r['ncon']:>3} nefc {r['nefc']:>4} | {r['steps_per_s']:>12,.0f} steps/s "
+        print(f"  {name:<12} ncon {r['ncon']:>3} nefc {r['nefc']:>4} | {r['steps_per_s']:>12,.0f} steps/s "
               f"(compile {r['compile_s']:.1f} s, run {r['run_s']:.2f} s)"
               + (f" | step x{r['speed_vs_shipped']:.2f}, simulated second costs {r['sim_s_cost_vs_shipped']:.2f}"
                  if base is not None else "") + ("" if r["finite"] else " | NOT FINITE"), flush=True)
@@ -148,7 +148,7 @@ def main(argv=None) -> int:
                 json.dump(out, f, indent=2)
     print("\nwhat each gives up:")
     for r in out["variants"][1:]:
-        print(f"  {r['name']:<10} {r['gives_up']}")
+        print(f"  {r['name']:<12} {r['gives_up']}")
     return 0
 
 
