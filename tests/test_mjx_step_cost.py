@@ -23,8 +23,8 @@ def scene():
 
 
 def _model(tool, scene, name):
-    v = next(v for v in tool.VARIANTS if v[0] == name)
-    return tool.variant_model(scene, v[2], v[3])
+    v = next(v for v in tool.PROBES if v.name == name)
+    return tool.variant_model(scene, v.options, v.opt)
 
 
 def test_the_probes_change_only_what_they_name(sc_tool, scene):
@@ -42,7 +42,8 @@ def test_the_probes_change_only_what_they_name(sc_tool, scene):
     assert colliding(feet) < colliding(base)
     # only the 2 ms probes leave the shipped 1 ms step, and only they halve the steps
     two_ms = ("step_2ms", "2ms_newton_1")
-    for name, _, _, _, steps_factor, _ in sc_tool.VARIANTS:
+    for probe in sc_tool.PROBES:
+        name, steps_factor = probe.name, probe.steps_per_sim_s
         m = _model(sc_tool, scene, name)
         assert (m.opt.timestep == pytest.approx(0.002)) == (name in two_ms) == (steps_factor == 0.5)
     both = _model(sc_tool, scene, "2ms_newton_1")
@@ -51,10 +52,14 @@ def test_the_probes_change_only_what_they_name(sc_tool, scene):
 
 def test_the_timing_counts_the_batch_and_its_sizes(sc_tool, scene):
     import jax
+
+    from kickbench.backends.mjx_backend import MjxBackend
+    be = MjxBackend()
+    be.build(scene)
     m = _model(sc_tool, scene, "shipped")
     qpos = np.tile(np.asarray(m.qpos0, np.float32), (2, 1))
     qvel = np.zeros((2, m.nv), np.float32)
     with jax.default_device(jax.devices("cpu")[0]):
-        r = sc_tool.time_raw_steps(m, qpos, qvel, steps=2, repeats=1)
+        r = sc_tool.time_raw_steps(be.raw_step_fn(2), m, qpos, qvel, steps=2, repeats=1)
     assert r["finite"] and r["ncon"] > 0 and r["nefc"] >= r["ncon"]
     assert r["steps_per_s"] == pytest.approx(2 * 2 / r["run_s"])

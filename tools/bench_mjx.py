@@ -265,6 +265,27 @@ def _compile_only(a) -> int:
     return 0
 
 
+def time_raw(fn, args: tuple, worlds: int, steps: int, repeats: int, warmup: bool = False):
+    """({compile_s, first_run_s, run_s, steps_per_s}, the last output) of the raw step program
+    `fn` (MjxBackend.raw_step_fn) on `args`: compiled first, then best of `repeats` runs, after
+    one untimed-for-best warm-up run if `warmup` (first_run_s; None without)."""
+    import jax
+    t = time.perf_counter()
+    exe = fn.lower(*args).compile()
+    out = dict(compile_s=time.perf_counter() - t, first_run_s=None)
+    if warmup:  # warp: its graphs are captured for these buffers on the first run
+        t = time.perf_counter()
+        jax.block_until_ready(exe(*args))
+        out["first_run_s"] = time.perf_counter() - t
+    best, res = float("inf"), None
+    for _ in range(max(1, repeats)):
+        t = time.perf_counter()
+        res = jax.block_until_ready(exe(*args))
+        best = min(best, time.perf_counter() - t)
+    out.update(run_s=best, steps_per_s=worlds * steps / best)
+    return out, res
+
+
 def _chunk(a, n: int, n_dev: int) -> int:
     per_dev = a.chunk_size or -(-n // n_dev)
     return min(per_dev * n_dev, -(-n // n_dev) * n_dev)
@@ -379,20 +400,12 @@ def _bench(a) -> int:
         save()
         if a.raw_steps > 0:
             qpos, qvel = be1.initial_batch_state(w.ctrl, w.plans, w.ball)
-            raw = be1.raw_step_fn(a.raw_steps)
-            t = time.perf_counter()
-            exe = raw.lower(be1.mx, be1.dx0, qpos, qvel).compile()
-            raw_compile = time.perf_counter() - t
-            best = float("inf")
-            for _ in range(max(1, a.repeats)):
-                t = time.perf_counter()
-                jax.block_until_ready(exe(be1.mx, be1.dx0, qpos, qvel))
-                best = min(best, time.perf_counter() - t)
-            raw_sps = n1 * a.raw_steps / best
-            r["raw"] = dict(compile_s=raw_compile, run_s=best, steps_per_s=raw_sps,
-                            ratio=s["device_steps_per_s"] / raw_sps)
-            print(f"  raw mjx.step: {_fmt(raw_sps)} steps/s (compile {raw_compile:.1f} s, run {best:.2f} s); "
-                  f"closed loop / raw {r['raw']['ratio']:.2f}", flush=True)
+            raw, _ = time_raw(be1.raw_step_fn(a.raw_steps), (be1.mx, be1.dx0, qpos, qvel), n1, a.raw_steps,
+                              a.repeats)
+            raw["ratio"] = s["device_steps_per_s"] / raw["steps_per_s"]
+            r["raw"] = raw
+            print(f"  raw mjx.step: {_fmt(raw['steps_per_s'])} steps/s (compile {raw['compile_s']:.1f} s, run "
+                  f"{raw['run_s']:.2f} s); closed loop / raw {raw['ratio']:.2f}", flush=True)
             save()
         if a.compare_no_stop:
             full = _run(be1, w, chunk, False, 1)

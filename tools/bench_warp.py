@@ -82,24 +82,10 @@ def _backend(a, engine: str):
 
 
 def _raw(be, w, steps: int, repeats: int) -> dict:
-    import jax
     qpos, qvel = be.initial_batch_state(w.ctrl, w.plans, w.ball)
     dx0 = be.mjx_model.batch_data(w.n)  # MJX: dx0; warp: the contact pool for w.n worlds
-    fn = be.raw_step_fn(steps)
-    t = time.perf_counter()
-    exe = fn.lower(be.mx, dx0, qpos, qvel).compile()
-    comp = time.perf_counter() - t
-    first = None
-    best = float("inf")
-    for _ in range(max(1, repeats) + 1):  # the first run warms up (warp: its graphs for these buffers)
-        t = time.perf_counter()
-        jax.block_until_ready(exe(be.mx, dx0, qpos, qvel))
-        dt = time.perf_counter() - t
-        if first is None:
-            first = dt
-            continue
-        best = min(best, dt)
-    return dict(compile_s=comp, first_run_s=first, run_s=best, steps_per_s=w.n * steps / best)
+    raw, _ = bm.time_raw(be.raw_step_fn(steps), (be.mx, dx0, qpos, qvel), w.n, steps, repeats, warmup=True)
+    return raw
 
 
 def _mjwarp_raw(be, w, steps: int) -> dict:
