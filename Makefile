@@ -31,11 +31,13 @@ run: install
 	MUJOCO_GL=egl $(VENV)/bin/kickbench report results/$(DEFAULT_SCENARIO) --gifs  # GIFs need EGL; without it a warning, the report goes on
 	rm -rf reports/$(DEFAULT_SCENARIO) && cp -r results/$(DEFAULT_SCENARIO) reports/$(DEFAULT_SCENARIO)
 
+# KICKBENCH_REQUIRE: what each install provides must import (tests/test_environment.py), so a
+# broken engine install fails by name instead of skipping that engine's tests
 test: install
-	MUJOCO_GL=egl $(PY) -m pytest -q -p no:cacheprovider
+	KICKBENCH_REQUIRE="mujoco mujoco.mjx warp jax distributed" MUJOCO_GL=egl $(PY) -m pytest -q -p no:cacheprovider
 
 test-all: install-all
-	MUJOCO_GL=egl $(PY) -m pytest -q -p no:cacheprovider
+	KICKBENCH_REQUIRE="mujoco mujoco.mjx warp jax distributed pybullet dartpy" MUJOCO_GL=egl $(PY) -m pytest -q -p no:cacheprovider
 
 clean:
 	rm -rf $(VENV) results/*/ .pytest_cache
