@@ -60,21 +60,27 @@ def _args(argv=None):
     p.add_argument("--determinism", action="store_true",
                    help="at the first batch size, run each engine twice and say whether the trials came out "
                         "bit-identical (MuJoCo Warp assembles contacts and constraint rows with atomics on a GPU)")
-    p.add_argument("--graph-mode", default="auto", help="WarpBackend graph_mode")
+    p.add_argument("--graph-mode", nargs="+", default=["auto"],
+                   help="WarpBackend graph_mode; with several, the next is tried when warp's warm-up fails")
     p.add_argument("--cache", default=None, help="persistent compilation cache folder (default: a fresh temporary one)")
     p.add_argument("--json", default=None, help="also write the numbers to this file")
     for k in ("solver", "iterations", "ls_iterations", "integrator", "chunk_size"):
         p.add_argument("--" + k.replace("_", "-"), default=None, type=int if k in ("iterations", "ls_iterations",
                                                                                  "chunk_size") else str)
     p.set_defaults(feet_only=False, devices=None)
-    return p.parse_args(argv)
+    a = p.parse_args(argv)
+    from kickbench.backends.warp_backend import WarpBackend
+    bad = [m for m in a.graph_mode if m.strip().lower() not in WarpBackend.GRAPH_MODES]
+    if bad:
+        p.error(f"--graph-mode {' '.join(bad)}: each must be one of {', '.join(WarpBackend.GRAPH_MODES)}")
+    return a
 
 
-def _backend(a, engine: str):
+def _backend(a, engine: str, graph_mode: str | None = None):
     from kickbench.backends.mjx_backend import MjxBackend
     if engine == "warp":
         from kickbench.backends.warp_backend import WarpBackend
-        be = WarpBackend(bm._options(a), devices=1, graph_mode=a.graph_mode)
+        be = WarpBackend(bm._options(a), devices=1, graph_mode=graph_mode or a.graph_mode[0])
     else:
         be = MjxBackend(bm._options(a), devices=1)
     be.build(bm._scene(a))
@@ -134,6 +140,39 @@ def _mjwarp_raw(be, w, steps: int) -> dict:
         overflow = int(np.bitwise_or.reduce(d.overflow.numpy())) if hasattr(d, "overflow") else None
     return dict(version=version("mujoco-warp"), device=dev, first_step_s=first, capture_s=capture, run_s=run,
                 steps_per_s=w.n * steps / run, overflow=overflow)
+
+
+def _error(ex: BaseException) -> str:
+    return f"{type(ex).__name__}: {str(ex).strip().splitlines()[-1] if str(ex).strip() else ''}"
+
+
+def _warm_up(a, bes: dict, out: dict, save) -> bool:
+    """Warp's warm-up (kernels built or loaded, first graphs captured), trying the graph
+    modes of --graph-mode in turn: the first GPU run of this loop is one shot, and a
+    failed capture must not cost the call's other measurements. False: every mode failed."""
+    w = bm.Work(a, min(a.batch))
+    w.duration = 5 * w.ctrl.config.dt
+    for i, mode in enumerate(a.graph_mode):
+        try:
+            if i:
+                bes["warp"] = _backend(a, "warp", mode)
+                out["settings"]["warp"] = bes["warp"].settings()
+            be = bes["warp"]
+            t = time.perf_counter()
+            res = be.simulate_batch(w.ctrl, w.plans, w.ball, w.duration, ball_place=w.place, chunk_size=w.n)
+        except Exception as ex:  # noqa: BLE001 (recorded, and the next mode tried)
+            out.setdefault("warp_failures", []).append(dict(stage="warm-up", graph_mode=mode, error=_error(ex)))
+            print(f"warp warm-up with graph_mode={mode} FAILED: {_error(ex)}", flush=True)
+            save()
+            continue
+        out["warmup"] = dict(batch=w.n, ticks=res.n_ticks, compile_s=res.compile_time, run_s=res.run_time,
+                             wall_s=time.perf_counter() - t, graph_mode=mode)
+        print(f"warp warm-up ({w.n} trials, {res.n_ticks} ticks, graph_mode={mode}): compile {res.compile_time:.1f} s, "
+              f"first run {res.run_time:.1f} s (MuJoCo Warp's kernels built or loaded for {be.device}, first graphs "
+              f"captured)", flush=True)
+        save()
+        return True
+    return False
 
 
 def _trials(res) -> dict:
@@ -196,73 +235,28 @@ def _bench(a) -> int:
           f"{a.raw_steps} steps; compilation cache {a.cache}", flush=True)
     save()
 
-    if "warp" in bes and not a.no_warmup:
-        be = bes["warp"]
-        w = bm.Work(a, min(a.batch))
-        w.duration = 5 * w.ctrl.config.dt
-        t = time.perf_counter()
-        res = be.simulate_batch(w.ctrl, w.plans, w.ball, w.duration, ball_place=w.place, chunk_size=w.n)
-        out["warmup"] = dict(batch=w.n, ticks=res.n_ticks, compile_s=res.compile_time, run_s=res.run_time,
-                             wall_s=time.perf_counter() - t)
-        print(f"warp warm-up ({w.n} trials, {res.n_ticks} ticks): compile {res.compile_time:.1f} s, first run "
-              f"{res.run_time:.1f} s (MuJoCo Warp's kernels built or loaded for {be.device}, first graphs captured)",
-              flush=True)
-        save()
-
+    warmed = a.no_warmup
     for B in a.batch:
         w = bm.Work(a, B)
         chunk = bm._chunk(a, B, 1)
         per = {}
-        for e, be in bes.items():
+        for e in list(bes):
+            if e == "warp" and not warmed:  # after MJX's first batch: a warp failure leaves MJX measured
+                warmed = True
+                if not _warm_up(a, bes, out, save):
+                    print("warp: every graph mode failed its warm-up; MJX goes on alone", flush=True)
+                    del bes["warp"]
+                    continue
+            be = bes[e]
             r = dict(batch=B, engine=e)
             out["runs"].append(r)
             print(f"\n== batch {B}, {e}", flush=True)
-            mark = events.mark()
-            exe, secs = be.compile_batch(w.ctrl, chunk, w.n_ticks(), int(w.plans.t0.shape[1]))
-            r["compile_s"] = secs
-            r["compile_cache"] = events.since(mark)
-            print(f"  compile: {secs:.1f} s (persistent cache {'hit' if r['compile_cache']['hits'] else 'miss'})",
-                  flush=True)
-            res = bm._run(be, w, chunk, True, a.repeats)
-            if a.determinism and B == a.batch[0]:
-                again = bm._run(be, w, chunk, True, 1)
-                same, dd = bm._same_trials(res, again, B)
-                r["run_to_run"] = dict(identical=same, max_distance_diff=dd)
-                print(f"  run to run: {'bit-identical' if same else 'NOT bit-identical'} (max ball distance "
-                      f"difference {dd:.2e} m)", flush=True)
-            s = bm._summary(res, 1)
-            s.update(_trials(res))
-            r["run"] = s
-            per[e] = res
-            print(f"  run: {s['run_s']:.2f} s, {s['trials_per_s']:.1f} trials/s, {bm._fmt(s['device_steps_per_s'])} "
-                  f"device steps/s, {bm._fmt(s['trial_steps_per_s'])} trial steps/s; ran {s['ticks_run_max']} of "
-                  f"{s['n_ticks']} ticks; rested {s['rested']}, fell {s['fell']}, diverged {s['diverged']}; "
-                  f"ball distance {s['distance_mean']:.2f} / {s['distance_sd']:.2f} m, contact {s['contact']}/{B}",
-                  flush=True)
-            save()
-            if a.raw_steps > 0:
-                raw = _raw(be, w, a.raw_steps, a.repeats)
-                raw["ratio"] = s["device_steps_per_s"] / raw["steps_per_s"]
-                r["raw"] = raw
-                print(f"  raw mjx.step ({e}): {bm._fmt(raw['steps_per_s'])} steps/s (compile {raw['compile_s']:.1f} s, "
-                      f"first run {raw['first_run_s']:.2f} s, run {raw['run_s']:.2f} s); closed loop / raw "
-                      f"{raw['ratio']:.2f}", flush=True)
+            try:
+                per[e] = _measure(a, be, e, w, chunk, B, r, events, save)
+            except Exception as ex:  # noqa: BLE001 (e.g. out of memory at this batch: recorded, the rest goes on)
+                r["error"] = _error(ex)
+                print(f"  FAILED: {r['error']}", flush=True)
                 save()
-                if e == "warp" and a.mjwarp_raw:
-                    try:
-                        mr = _mjwarp_raw(be, w, a.raw_steps)
-                    except Exception as ex:  # the release may refuse what MJX's copy takes
-                        mr = dict(error=f"{type(ex).__name__}: {ex}")
-                    r["mjwarp_raw"] = mr
-                    if "error" in mr:
-                        print(f"  raw mujoco_warp.step (release): failed: {mr['error']}", flush=True)
-                    else:
-                        print(f"  raw mujoco_warp.step (mujoco-warp {mr['version']}, graph of one step x "
-                              f"{a.raw_steps}): {bm._fmt(mr['steps_per_s'])} steps/s (first step {mr['first_step_s']:.1f} s, "
-                              f"capture {mr['capture_s']:.2f} s, run {mr['run_s']:.2f} s; overflow flags "
-                              f"{mr['overflow']}); MJX's copy through the FFI: {raw['steps_per_s'] / mr['steps_per_s']:.2f} "
-                              f"of it", flush=True)
-                    save()
         if len(per) == 2:
             x, y = (per[e] for e in a.engines)
             ks = stats.ks_2samp(x.ball_distance, y.ball_distance) if B > 1 else None
@@ -281,6 +275,62 @@ def _bench(a) -> int:
     return 0
 
 
+def _measure(a, be, e: str, w, chunk, B: int, r: dict, events, save):
+    """One engine at one batch: compile, run (and the run-to-run check), raw steps; into r."""
+    mark = events.mark()
+    exe, secs = be.compile_batch(w.ctrl, chunk, w.n_ticks(), int(w.plans.t0.shape[1]))
+    r["compile_s"] = secs
+    r["compile_cache"] = events.since(mark)
+    print(f"  compile: {secs:.1f} s (persistent cache {'hit' if r['compile_cache']['hits'] else 'miss'})",
+          flush=True)
+    res = bm._run(be, w, chunk, True, a.repeats)
+    if a.determinism and B == a.batch[0]:
+        again = bm._run(be, w, chunk, True, 1)
+        same, dd = bm._same_trials(res, again, B)
+        r["run_to_run"] = dict(identical=same, max_distance_diff=dd)
+        print(f"  run to run: {'bit-identical' if same else 'NOT bit-identical'} (max ball distance "
+              f"difference {dd:.2e} m)", flush=True)
+    s = bm._summary(res, 1)
+    s.update(_trials(res))
+    r["run"] = s
+    print(f"  run: {s['run_s']:.2f} s, {s['trials_per_s']:.1f} trials/s, {bm._fmt(s['device_steps_per_s'])} "
+          f"device steps/s, {bm._fmt(s['trial_steps_per_s'])} trial steps/s; ran {s['ticks_run_max']} of "
+          f"{s['n_ticks']} ticks; rested {s['rested']}, fell {s['fell']}, diverged {s['diverged']}; "
+          f"ball distance {s['distance_mean']:.2f} / {s['distance_sd']:.2f} m, contact {s['contact']}/{B}",
+          flush=True)
+    save()
+    if a.raw_steps > 0:
+        try:
+            raw = _raw(be, w, a.raw_steps, a.repeats)
+        except Exception as ex:  # noqa: BLE001 (the trials above stay measured)
+            r["raw_error"] = _error(ex)
+            print(f"  raw steps FAILED: {r['raw_error']}", flush=True)
+            save()
+            return res
+        raw["ratio"] = s["device_steps_per_s"] / raw["steps_per_s"]
+        r["raw"] = raw
+        print(f"  raw mjx.step ({e}): {bm._fmt(raw['steps_per_s'])} steps/s (compile {raw['compile_s']:.1f} s, "
+              f"first run {raw['first_run_s']:.2f} s, run {raw['run_s']:.2f} s); closed loop / raw "
+              f"{raw['ratio']:.2f}", flush=True)
+        save()
+        if e == "warp" and a.mjwarp_raw:
+            try:
+                mr = _mjwarp_raw(be, w, a.raw_steps)
+            except Exception as ex:  # the release may refuse what MJX's copy takes
+                mr = dict(error=f"{type(ex).__name__}: {ex}")
+            r["mjwarp_raw"] = mr
+            if "error" in mr:
+                print(f"  raw mujoco_warp.step (release): failed: {mr['error']}", flush=True)
+            else:
+                print(f"  raw mujoco_warp.step (mujoco-warp {mr['version']}, graph of one step x "
+                      f"{a.raw_steps}): {bm._fmt(mr['steps_per_s'])} steps/s (first step {mr['first_step_s']:.1f} s, "
+                      f"capture {mr['capture_s']:.2f} s, run {mr['run_s']:.2f} s; overflow flags "
+                      f"{mr['overflow']}); MJX's copy through the FFI: {raw['steps_per_s'] / mr['steps_per_s']:.2f} "
+                      f"of it", flush=True)
+            save()
+    return res
+
+
 def _table(out: dict) -> None:
     hdr = (f"{'batch':>6} {'engine':>6} | {'compile s':>9} | {'run s':>7} {'trials/s':>9} {'device steps/s':>14} "
            f"{'trial steps/s':>13} {'ticks':>11} | {'raw steps/s':>12} {'loop/raw':>8} | {'dist m':>11} {'fell':>4}")
@@ -289,6 +339,7 @@ def _table(out: dict) -> None:
     for r in out["runs"]:
         run = r.get("run")
         if run is None:
+            print(f"{r['batch']:>6} {r['engine']:>6} | failed: {r.get('error', 'not measured')}")
             continue
         raw = r.get("raw", {})
         print(f"{r['batch']:>6} {r['engine']:>6} | {r['compile_s']:>9.1f} | {run['run_s']:>7.2f} "
@@ -299,6 +350,8 @@ def _table(out: dict) -> None:
     for c in out.get("compare", []):
         print(f"batch {c['batch']:>6}: {c['engines'][1]} / {c['engines'][0]} trials/s x{c['trials_per_s_ratio']:.2f}, "
               f"device steps/s x{c['device_steps_per_s_ratio']:.2f}")
+    for f in out.get("warp_failures", []):
+        print(f"warp {f['stage']} failed with graph_mode={f['graph_mode']}: {f['error']}")
     if out.get("warmup"):
         wu = out["warmup"]
         print(f"warp warm-up: compile {wu['compile_s']:.1f} s + first run {wu['run_s']:.1f} s ({wu['batch']} trials, "

@@ -105,12 +105,14 @@ for what in "${@:-all}"; do
   if [[ $what == warp ]]; then
     # the mujoco-warp release (.whl/mujoco_warp-*.whl, 2.4 MB), if carried: its raw step rate beside MJX's copy
     mjwarp=""; python3 -c "import mujoco_warp" 2>/dev/null && mjwarp="--mjwarp-raw"
+    # KB_WARP_GRAPH_MODES: the warp backend's graph modes, tried in turn until warp's warm-up runs
+    # (default "auto warp_staged none": CUDA graphs inside the loop are untried on a GPU, docs/warp.md)
     # KB_WARP_DETERMINISM=0 skips the second run of each engine at the first batch (saves a run's time)
     determinism="--determinism"; [[ ${KB_WARP_DETERMINISM:-1} == 0 ]] && determinism=""
     # on demand allocation for both engines: MuJoCo Warp's own scratch memory lives outside jax's pool
     stage warp "${KB_T_WARP:-540}" bash -c "set -o pipefail; XLA_PYTHON_CLIENT_PREALLOCATE=false python3 tools/bench_warp.py \
       --kicks scenarios/placement_mjx.toml --batch ${KB_WARP_BATCH:-256 1024 4096} --raw-steps ${KB_RAW_STEPS:-2000} \
-      ${determinism} $mjwarp --cache '$KICKBENCH_JAX_CACHE' --json '$OUT/bench_warp.json' 2>&1 | tee '$OUT/bench_warp.txt'"
+      --graph-mode ${KB_WARP_GRAPH_MODES:-auto warp_staged none} ${determinism} $mjwarp --cache '$KICKBENCH_JAX_CACHE' --json '$OUT/bench_warp.json' 2>&1 | tee '$OUT/bench_warp.txt'"
   fi
   if [[ $what == warp_parity ]]; then
     stage warp_parity "${KB_T_WARP_PARITY:-420}" bash -c "set -o pipefail; XLA_PYTHON_CLIENT_PREALLOCATE=false \
