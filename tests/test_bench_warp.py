@@ -29,7 +29,7 @@ def bench(load_tool):
 
 def _run_warm_up(bench, monkeypatch, modes, fails):
     a = bench._args(["--batch", "2", "--duration", "0.1", "--graph-mode", *modes])
-    monkeypatch.setattr(bench, "_backend", lambda a, engine, mode=None: _FakeWarp(mode, fails))
+    monkeypatch.setattr(bench, "_backend", lambda a, engine, mode=None: _FakeWarp(mode, fails))  # under _build
     bes = {"warp": _FakeWarp(modes[0], fails)}
     out = {"settings": {}}
     return bench._warm_up(a, bes, out, lambda: None), bes, out

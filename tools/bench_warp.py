@@ -143,7 +143,16 @@ def _mjwarp_raw(be, w, steps: int) -> dict:
 
 
 def _error(ex: BaseException) -> str:
-    return f"{type(ex).__name__}: {str(ex).strip().splitlines()[-1] if str(ex).strip() else ''}"
+    msg = str(ex).strip()
+    return f"{type(ex).__name__}: {msg.splitlines()[-1] if msg else ''}"
+
+
+def _build(a, engine: str, out: dict, graph_mode: str | None = None):
+    """The engine's backend, its settings and build time recorded in out["settings"]."""
+    t = time.perf_counter()
+    be = _backend(a, engine, graph_mode)
+    out["settings"][engine] = dict(be.settings(), build_s=time.perf_counter() - t)
+    return be
 
 
 def _warm_up(a, bes: dict, out: dict, save) -> bool:
@@ -155,8 +164,7 @@ def _warm_up(a, bes: dict, out: dict, save) -> bool:
     for i, mode in enumerate(a.graph_mode):
         try:
             if i:
-                bes["warp"] = _backend(a, "warp", mode)
-                out["settings"]["warp"] = bes["warp"].settings()
+                bes["warp"] = _build(a, "warp", out, mode)
             be = bes["warp"]
             t = time.perf_counter()
             res = be.simulate_batch(w.ctrl, w.plans, w.ball, w.duration, ball_place=w.place, chunk_size=w.n)
@@ -217,12 +225,7 @@ def _bench(a) -> int:
         except ImportError:
             pass
     events = bm.CacheEvents()  # jax's persistent-cache requests and hits
-    bes = {}
-    for e in a.engines:
-        t = time.perf_counter()
-        bes[e] = _backend(a, e)
-        out["settings"][e] = bes[e].settings()
-        out["settings"][e]["build_s"] = time.perf_counter() - t
+    bes = {e: _build(a, e, out) for e in a.engines}
     dev = bes[a.engines[0]].device
     print(f"kickbench MJX vs MuJoCo Warp: mujoco {mujoco.__version__}, jax {jax.__version__}, kickbench commit "
           f"{commit}", flush=True)
@@ -317,7 +320,7 @@ def _measure(a, be, e: str, w, chunk, B: int, r: dict, events, save):
             try:
                 mr = _mjwarp_raw(be, w, a.raw_steps)
             except Exception as ex:  # the release may refuse what MJX's copy takes
-                mr = dict(error=f"{type(ex).__name__}: {ex}")
+                mr = dict(error=_error(ex))
             r["mjwarp_raw"] = mr
             if "error" in mr:
                 print(f"  raw mujoco_warp.step (release): failed: {mr['error']}", flush=True)
