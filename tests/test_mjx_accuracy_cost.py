@@ -39,7 +39,7 @@ def test_compare_pairs_the_same_trials(tool):
     assert r["diff_of_means"] == pytest.approx(-0.2)
     assert r["rel_diff"] == pytest.approx(-0.2 / 3.1)
     assert r["paired_max_abs"] == pytest.approx(0.5) and r["paired_median_abs"] == pytest.approx(0.3)
-    assert (r["falls"], r["misses"], r["errors"], r["first_error"]) == (1, 2, 1, "diverged: x")
+    assert (r["falls"], r["misses"], r["errors"], r["first_error"]) == (1, 1, 1, "diverged: x")  # an error is no miss
     assert r["n"] == 3 and r["se"] > 0
 
 
@@ -55,3 +55,19 @@ def test_the_paper_robot_diverges_at_the_2ms_step(tool):
     bad = runner.run_cell(dataclasses.replace(sc, timestep=0.002, kick_gait=short), cell)
     assert ok.ok and not ok.error
     assert not bad.ok and bad.error.startswith("diverged:")
+
+
+def test_render_recomputes_the_comparisons_from_the_stored_trials(tool):
+    base = {"kick": [[3.0, False, True, ""], [3.2, False, True, ""]]}
+    bad = {"kick": [[float("nan"), False, False, "diverged: ankle"], [float("nan"), False, False, "diverged: ankle"]]}
+    probe = {"kick": [[3.3, False, True, ""], [3.5, True, True, ""]]}
+    rec = lambda name, trials: dict(name=name, gives_up=f"{name} costs", wall_s=1.0, trials=trials)  # noqa: E731
+    out = dict(commit="abc", device="cpu", jax="0", mujoco="0", scenario="s.toml", trials=2, placements=None,
+               timeout_s=16.0, probes=[rec("shipped", base), rec("newton_1", probe), rec("step_2ms", bad),
+                                      dict(name="cg_4", gives_up="cg costs", error="RuntimeError: boom")])
+    text = tool.render(out)
+    assert "vs shipped +0.300 m (+9.7 %" in text and "falls 1/2" in text
+    assert "errors 2" in text and "first error: diverged: ankle" in text and "cg_4         FAILED: RuntimeError: boom" in text
+    step_line = next(line for line in text.splitlines() if "errors 2" in line)
+    assert "vs shipped" not in step_line  # every trial diverged: nothing to compare
+    assert "step_2ms     step_2ms costs" in text

@@ -56,7 +56,9 @@ def _args(argv=None):
     p.add_argument("--timeout", type=float, default=16.0, help="a trial ends at rest after the walk, or here (s)")
     p.add_argument("--variants", nargs="+", default=[v.name for v in PROBES[1:]], choices=[v.name for v in PROBES[1:]],
                    help="the probes to run (the shipped settings always run first: the comparisons' base)")
-    p.add_argument("--json", default=None, help="also write every number (and every trial's distance) here")
+    p.add_argument("--json", default=None,
+                   help="also write every number and every trial here, and the text beside it (.txt)")
+    p.add_argument("--render", default=None, metavar="JSON", help="print the text of an earlier run's JSON, and stop")
     return p.parse_args(argv)
 
 
@@ -82,8 +84,9 @@ def run_probe(sc, probe, trials: int, timeout: float, placements: int | None = N
     t0 = time.perf_counter()
     out: dict[str, list] = {}
     for row in run_kick_cells(be, psc, cells):
+        # a trial that errs (diverged) has no distance: it drops out of the means, counted in errors
         out.setdefault(row.case, []).append(
-            (float(row.ball_distance_m), bool(row.fell), bool(row.contact), row.error))
+            (math.nan if row.error else float(row.ball_distance_m), bool(row.fell), bool(row.contact), row.error))
     return out, time.perf_counter() - t0
 
 
@@ -97,8 +100,10 @@ def compare(base: list, probe: list) -> dict:
     paired = np.abs(d1[ok] - d0[ok])
     diff = float(d1[ok].mean() - d0[ok].mean()) if ok.any() else math.nan
     m0 = float(d0[ok].mean()) if ok.any() else math.nan
-    return dict(n=len(probe), mean=float(np.nanmean(d1)), sd=float(np.nanstd(d1, ddof=1)) if n > 1 else math.nan,
-                falls=sum(r[1] for r in probe), misses=sum(not r[2] for r in probe),
+    fin = d1[np.isfinite(d1)]
+    return dict(n=len(probe), mean=float(fin.mean()) if fin.size else math.nan,
+                sd=float(fin.std(ddof=1)) if fin.size > 1 else math.nan,
+                falls=sum(r[1] for r in probe), misses=sum(not r[2] for r in probe if not r[3]),
                 errors=sum(bool(r[3]) for r in probe), first_error=next((r[3] for r in probe if r[3]), ""),
                 diff_of_means=diff, se=se,
                 z=diff / se if se and se > 0 else math.nan,
@@ -107,8 +112,50 @@ def compare(base: list, probe: list) -> dict:
                 paired_max_abs=float(paired.max()) if ok.any() else math.nan, distances=d1.tolist())
 
 
+def header(out: dict) -> str:
+    n = out.get("placements")
+    return (f"kick results by MJX setting: kickbench {out['commit']}, {out['device']}, jax {out['jax']}, "
+            f"mujoco {out['mujoco']}; {out['scenario']}, {out['trials']} trials per kick case and placement"
+            f"{'' if n is None else f' (the first {n} placements)'}, trials end at rest or {out['timeout_s']:g} s")
+
+
+def probe_lines(rec: dict) -> list[str]:
+    """The printed lines of one probe's record."""
+    if "error" in rec:
+        return [f"  {rec['name']:<12} FAILED: {rec['error'].splitlines()[0][:200]}"]
+    lines = [f"  {rec['name']:<12} ({rec['wall_s']:.0f} s)"]
+    for c, r in rec["cases"].items():
+        line = (f"    {c:<24} {r['mean']:.2f} / {r['sd']:.2f} m, falls {r['falls']}/{r['n']}, "
+                f"misses {r['misses']}, errors {r['errors']}")
+        if rec["name"] != "shipped" and r["errors"] < r["n"]:
+            line += (f" | vs shipped {r['diff_of_means']:+.3f} m ({100 * r['rel_diff']:+.1f} %, "
+                     f"{r['z']:+.1f} SE); paired |d| median {r['paired_median_abs']:.3f}, max "
+                     f"{r['paired_max_abs']:.3f} m")
+        lines.append(line)
+        if r["first_error"]:
+            lines.append(f"      first error: {r['first_error'][:200]}")
+    return lines
+
+
+def render(out: dict) -> str:
+    """The whole text of a run's JSON, its comparisons recomputed from the stored trials."""
+    base = None
+    lines = [header(out)]
+    for rec in out["probes"]:
+        if "trials" in rec:
+            base = base or rec["trials"]
+            rec = dict(rec, cases={c: compare(base[c], t) for c, t in rec["trials"].items()})
+        lines += probe_lines(rec)
+    lines += ["", "what each gives up:"]
+    lines += [f"  {rec['name']:<12} {rec['gives_up']}" for rec in out["probes"] if rec["name"] != "shipped"]
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
     a = _args(argv)
+    if a.render:
+        print(render(json.loads(Path(a.render).read_text())))
+        return 0
     import jax
     import mujoco
 
@@ -116,44 +163,28 @@ def main(argv=None) -> int:
     from kickbench.scenario import load
     sc = load(a.scenario)
     dev = jax.devices()[0]
-    out = dict(commit=os.environ.get("KICKBENCH_COMMIT") or git_commit(ROOT),
+    out = dict(commit=git_commit(ROOT),
                device=f"{dev} ({getattr(dev, 'device_kind', dev.platform)})", jax=jax.__version__,
                mujoco=mujoco.__version__, scenario=os.path.relpath(a.scenario, ROOT), trials=a.trials,
                placements=a.placements, timeout_s=a.timeout, probes=[])
-    print(f"kick results by MJX setting: kickbench {out['commit']}, {out['device']}, jax {jax.__version__}, "
-          f"mujoco {mujoco.__version__}; {out['scenario']}, {a.trials} trials per kick case and placement"
-          f"{'' if a.placements is None else f' (the first {a.placements} placements)'}, "
-          f"trials end at rest or {a.timeout:g} s", flush=True)
+    print(header(out), flush=True)
     base = None
     for p in (v for v in PROBES if v.name == "shipped" or v.name in a.variants):
         try:
             rows, wall = run_probe(sc, p, a.trials, a.timeout, a.placements)
         except Exception as e:  # a probe that fails is recorded; the others still run
-            print(f"  {p.name:<12} FAILED: {type(e).__name__}: {str(e).splitlines()[0][:200]}", flush=True)
-            out["probes"].append(dict(p._asdict(), error=f"{type(e).__name__}: {e}"))
-            continue
-        base = base or rows
-        rec = dict(p._asdict(), timestep=probe_timestep(p, sc), wall_s=wall, cases={c: compare(base[c], rows[c]) for c in rows})
+            rec = dict(p._asdict(), error=f"{type(e).__name__}: {e}")
+        else:
+            base = base or rows
+            rec = dict(p._asdict(), timestep=probe_timestep(p, sc), wall_s=wall, trials=rows,
+                       cases={c: compare(base[c], rows[c]) for c in rows})
         out["probes"].append(rec)
-        print(f"  {p.name:<12} ({wall:.0f} s)", flush=True)
-        for c, r in rec["cases"].items():
-            line = (f"    {c:<24} {r['mean']:.2f} / {r['sd']:.2f} m, falls {r['falls']}/{r['n']}, "
-                    f"misses {r['misses']}, errors {r['errors']}")
-            if p.name != "shipped":
-                line += (f" | vs shipped {r['diff_of_means']:+.3f} m ({100 * r['rel_diff']:+.1f} %, "
-                         f"{r['z']:+.1f} SE); paired |d| median {r['paired_median_abs']:.3f}, max "
-                         f"{r['paired_max_abs']:.3f} m")
-            print(line, flush=True)
-            if r["first_error"]:
-                print(f"      first error: {r['first_error'][:200]}", flush=True)
-        if a.json:
+        print("\n".join(probe_lines(rec)), flush=True)
+        if a.json:  # after every probe: a run cut short keeps what it measured
             Path(a.json).parent.mkdir(parents=True, exist_ok=True)
-            with open(a.json, "w") as f:
-                json.dump(out, f, indent=2)
-    print("\nwhat each gives up:")
-    for p in PROBES[1:]:
-        if p.name in a.variants:
-            print(f"  {p.name:<12} {p.gives_up}")
+            Path(a.json).write_text(json.dumps(out, indent=2))
+            Path(a.json).with_suffix(".txt").write_text(render(out) + "\n")
+    print("\n" + render(out).split("\n\n", 1)[1])
     return 0
 
 
