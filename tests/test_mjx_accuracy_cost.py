@@ -18,7 +18,7 @@ def tool(load_tool):
 def test_the_probes_are_the_speed_probes_a_kick_trial_can_carry(tool):
     names = [p.name for p in tool.PROBES]
     assert names[0] == "shipped" and "pyramidal" not in names  # a cone edit is not an MjxOptions change
-    assert {"newton_1", "cg_4", "feet_only", "step_2ms", "2ms_newton_1"} <= set(names)
+    assert {"newton_1", "cg_4", "feet_only", "step_2ms", "2ms_newton_1", "newton_8"} <= set(names)
 
 
 def test_a_probe_scenario_sets_the_physics_step_and_the_end_time(tool):

@@ -8,7 +8,7 @@ relaxation, and per kick case the distances and falls against the shipped ones (
 mjx_step_cost.py says what each setting saves per simulated second; this says what it costs
 in the result a user reads, so the two together price the 15 s target. Each probe is the
 shipped MjxOptions with one change (Newton 1 or 2 iterations, CG, 4 line-search iterations,
-feet-only floor contacts), or the 2 ms physics step (the scenario's timestep, so the
+feet-only floor contacts; and Newton 8 iterations, the check that the shipped 4 have converged), or the 2 ms physics step (the scenario's timestep, so the
 controller's decimation follows: 5 physics steps per tick), or both. The scenario loader
 refuses a step above 1 ms (kickbench.scenario.TIMESTEP_MAX): here it is set on the loaded
 scenario on purpose, as a probe, never as a kickbench setting. The pyramidal cone is left out:
@@ -37,10 +37,15 @@ ROOT = Path(__file__).resolve().parents[1]
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from mjx_step_cost import PROBES as SPEED_PROBES  # noqa: E402  (one list of probes for both tools)
+from mjx_step_cost import Probe  # noqa: E402
 
 # the speed probes whose change a kick trial can carry: MjxOptions, or the physics step (the
-# scenario's timestep, so the controller's decimation follows); the cone edit is left out
-PROBES = tuple(p for p in SPEED_PROBES if set(p.opt) <= {"timestep"})
+# scenario's timestep, so the controller's decimation follows); the cone edit is left out.
+# newton_8 is no speed probe but the check on the shipped budget: if doubling the iterations
+# moves the kicks, 4 has not converged either.
+PROBES = tuple(p for p in SPEED_PROBES if set(p.opt) <= {"timestep"}) + (
+    Probe("newton_8", "Newton 8 iterations", {"iterations": 8}, {}, 1.0,
+          "nothing (it costs more): whether the shipped 4 iterations have converged"),)
 
 
 def probe_timestep(probe, sc) -> float:
