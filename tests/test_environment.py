@@ -40,3 +40,23 @@ def test_required_module_imports(module):
         importlib.import_module(module)
     except Exception as err:  # an engine's import can fail with any error, not only ImportError
         pytest.fail(f"KICKBENCH_REQUIRE names {module!r}, which does not import: {type(err).__name__}: {err}")
+
+
+def test_mjx_takes_the_installed_mujoco_model():
+    # mujoco-mjx asks only for a minimum mujoco, so pip may pair it with a newer mujoco whose
+    # model it cannot read (mujoco-mjx 3.17 with mujoco 4.1: no geom_solmix): every MJX and Warp
+    # test would then error in put_model. pyproject caps mujoco for that pairing.
+    mujoco = pytest.importorskip("mujoco")
+    try:
+        from mujoco import mjx
+    except ImportError as err:
+        pytest.skip(f"mujoco.mjx is not installed: {err}")
+    m = mujoco.MjModel.from_xml_string('<mujoco><worldbody><body><freejoint/><geom size=".1"/></body>'
+                                       '</worldbody></mujoco>')
+    try:
+        mx = mjx.put_model(m)
+    except Exception as err:
+        pytest.fail(f"mujoco-mjx {_dist_version('mujoco-mjx')} cannot read a mujoco {mujoco.__version__} model "
+                    f"({type(err).__name__}: {err}): install the pair pyproject allows "
+                    "(pip install --force-reinstall 'kickbench[mjx,test]')")
+    assert mx.nq == m.nq == 7
