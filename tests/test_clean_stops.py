@@ -17,7 +17,9 @@ from kickbench.results import read_rows
 
 pytest.importorskip("mujoco")
 
-TRIALS = 6
+# trials of about 0.3 s wall each (a 3 s stand), 12 of them: the run is still going when the signal
+# comes after its first row (6 trials of 1 s, ~0.09 s each, once all finished before it: rc 0)
+TRIALS = 12
 SCENARIO = f"""
 [scenario]
 name = "clean_stops"
@@ -25,7 +27,7 @@ trials = {TRIALS}
 seed = 2
 [[walk]]
 name = "stand"
-duration_s = 1.0
+duration_s = 3.0
 """
 
 
@@ -129,7 +131,7 @@ def test_a_second_sigint_kills_the_running_trials(tmp_path):
     """Long trials: the first Ctrl-C waits for them, the second one ends them (no row for
     a killed trial) and the run still exits 130 with run.json "interrupted"."""
     sc = tmp_path / "s.toml"
-    sc.write_text(SCENARIO.replace("duration_s = 1.0", "duration_s = 60.0"))
+    sc.write_text(SCENARIO.replace("duration_s = 3.0", "duration_s = 60.0"))
     out = tmp_path / "out"
     proc = subprocess.Popen([sys.executable, "-m", "kickbench.cli", "run", str(sc), "--jobs", "2", "--out", str(out),
                              "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
