@@ -55,6 +55,9 @@ PROBES = (
           "the ball contact's dependence on the impact's step phase (the contact issue's 1 ms fix)"),
     Probe("2ms_newton_1", "2 ms step and Newton 1 iteration", {"iterations": 1}, {"timestep": 0.002}, 0.5,
           "both of the above: the contact-phase error and convergence on impact steps"),
+    Probe("feet_ls_4", "feet-only floor contacts and 4 line-search iterations",
+          {"robot_floor_geoms": "feet", "ls_iterations": 4}, {}, 1.0,
+          "the two that kept the kicks within a few % (tools/mjx_accuracy_cost.py): falls and line-search accuracy"),
 )
 
 
