@@ -71,3 +71,21 @@ def test_render_recomputes_the_comparisons_from_the_stored_trials(tool):
     step_line = next(line for line in text.splitlines() if "errors 2" in line)
     assert "vs shipped" not in step_line  # every trial diverged: nothing to compare
     assert "step_2ms     step_2ms costs" in text
+
+
+def test_a_failed_shipped_run_stops_the_tool_with_its_error_kept(tool, monkeypatch, tmp_path):
+    pytest.importorskip("jax")
+    ran = []
+
+    def fail(sc, probe, *args):
+        ran.append(probe.name)
+        raise RuntimeError("no device")
+
+    monkeypatch.setattr(tool, "run_probe", fail)
+    out = tmp_path / "r.json"
+    assert tool.main(["--variants", "newton_1", "--json", str(out)]) == 1
+    assert ran == ["shipped"]  # nothing to compare the probes with: none runs
+    import json
+    rec = json.loads(out.read_text())["probes"]
+    assert [r["name"] for r in rec] == ["shipped"] and rec[0]["error"] == "RuntimeError: no device"
+    assert "shipped      FAILED: RuntimeError: no device" in out.with_suffix(".txt").read_text()

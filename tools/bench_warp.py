@@ -281,7 +281,7 @@ def _bench(a) -> int:
 def _measure(a, be, e: str, w, chunk, B: int, r: dict, events, save):
     """One engine at one batch: compile, run (and the run-to-run check), raw steps; into r."""
     mark = events.mark()
-    exe, secs = be.compile_batch(w.ctrl, chunk, w.n_ticks(), int(w.plans.t0.shape[1]))
+    _, secs = be.compile_batch(w.ctrl, chunk, w.n_ticks(), int(w.plans.t0.shape[1]))
     r["compile_s"] = secs
     r["compile_cache"] = events.since(mark)
     print(f"  compile: {secs:.1f} s (persistent cache {'hit' if r['compile_cache']['hits'] else 'miss'})",

@@ -8,8 +8,9 @@ relaxation, and per kick case the distances and falls against the shipped ones (
 mjx_step_cost.py says what each setting saves per simulated second; this says what it costs
 in the result a user reads, so the two together price the 15 s target. Each probe is the
 shipped MjxOptions with one change (Newton 1 or 2 iterations, CG, 4 line-search iterations,
-feet-only floor contacts; and Newton 8 iterations, the check that the shipped 4 have converged), or the 2 ms physics step (the scenario's timestep, so the
-controller's decimation follows: 5 physics steps per tick), or both. The scenario loader
+feet-only floor contacts, feet-only with 4 line-search iterations; and Newton 8 iterations, the
+check that the shipped 4 have converged), or the 2 ms physics step (the scenario's timestep, so
+the controller's decimation follows: 5 physics steps per tick), or both. The scenario loader
 refuses a step above 1 ms (kickbench.scenario.TIMESTEP_MAX): here it is set on the loaded
 scenario on purpose, as a probe, never as a kickbench setting. The pyramidal cone is left out:
 its cost is already measured (sliding friction, docs/mjx.md's cone row).
@@ -114,7 +115,7 @@ def compare(base: list, probe: list) -> dict:
                 z=diff / se if se and se > 0 else math.nan,
                 rel_diff=diff / m0 if m0 else math.nan,
                 paired_median_abs=float(np.median(paired)) if ok.any() else math.nan,
-                paired_max_abs=float(paired.max()) if ok.any() else math.nan, distances=d1.tolist())
+                paired_max_abs=float(paired.max()) if ok.any() else math.nan)
 
 
 def header(out: dict) -> str:
@@ -189,8 +190,10 @@ def main(argv=None) -> int:
             Path(a.json).parent.mkdir(parents=True, exist_ok=True)
             Path(a.json).write_text(json.dumps(out, indent=2))
             Path(a.json).with_suffix(".txt").write_text(render(out) + "\n")
-    print("\n" + render(out).split("\n\n", 1)[1])
-    return 0
+        if base is None:  # the shipped settings failed: nothing to compare the probes with
+            break
+    print("\n" + render(out).split("\n\n", 1)[1])  # what each gives up
+    return 0 if base is not None else 1
 
 
 if __name__ == "__main__":
